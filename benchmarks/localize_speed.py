@@ -5,7 +5,10 @@ with 1 px noise, 9 unknowns, the same start (3 cm / 0.03 rad / 0.05 rad off). Al
 minimise the same whitened interpretation-plane residuals (monotrack.solve.FrameResiduals):
 
 - ``localize``: GTSAM Levenberg-Marquardt on one CustomFactor with analytic Jacobians, the
-  noise re-linearised at the solution (outer pass), covariance from gtsam.Marginals;
+  noise re-linearised at the solution (outer pass: Gauss-Newton steps from the factor's own
+  Jacobian), covariance from gtsam.Marginals on GTSAM's linearisation at the solution, and the
+  per-observation residuals in metres and (read inside the timed call, since they are computed
+  on first access) in pixels;
 - ``localize (1 pass)``: the same with ``max_outer=1`` (noise fixed at the start, like the
   two below), still with its covariance;
 - ``localize (cauchy)``: the tracker's call, ``robust="cauchy", priors="limits",
@@ -74,15 +77,20 @@ def main(repeats: int = 200) -> None:
     pm, em = synthetic_matches(model, camera, sc, 1.0, rng)
     pose0, q0 = perturb(sc.cam_T_model, sc.dofs, rng, rot=0.03, trans=0.03, dof=0.05)
 
+    def with_pixels(loc):  # the pixel residuals are computed on first access: time them too
+        loc.point_residuals_px, loc.edge_residuals_px
+        return loc
+
     def run_localize():
-        return localize(model, camera, pm, em, pose0, q0, sigma_px=1.0)
+        return with_pixels(localize(model, camera, pm, em, pose0, q0, sigma_px=1.0))
 
     def run_localize_1():
-        return localize(model, camera, pm, em, pose0, q0, sigma_px=1.0, max_outer=1)
+        return with_pixels(localize(model, camera, pm, em, pose0, q0, sigma_px=1.0,
+                                    max_outer=1))
 
-    def run_localize_cauchy():  # the tracker's call
-        return localize(model, camera, pm, em, pose0, q0, sigma_px=1.0, robust="cauchy",
-                        priors="limits", max_iterations=30)
+    def run_localize_cauchy():  # the tracker's call (it reads the pixel residuals too)
+        return with_pixels(localize(model, camera, pm, em, pose0, q0, sigma_px=1.0,
+                                    robust="cauchy", priors="limits", max_iterations=30))
 
     def fixed_residuals():
         res = FrameResiduals(model, camera, pack_matches(model, pm, em), 1.0)

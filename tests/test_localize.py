@@ -20,6 +20,16 @@ from monotrack.solve import (
     UnderconstrainedError,
     localize,
 )
+from monotrack.solve import dof_prior_factors, frame_factors
+from monotrack.solve._localize import (
+    DOFS_KEY,
+    POSE_KEY,
+    RANK_RTOL,
+    _check_determined,
+    _gauss_newton_step,
+    _NormalPrior,
+    _resolve_priors,
+)
 from monotrack.solve._observations import pack_matches
 from monotrack.solve._reference import plain_lm
 from monotrack.solve._scenario import (
@@ -261,3 +271,60 @@ def test_localize_is_exported_at_top_level():
     import monotrack
 
     assert monotrack.localize is localize
+
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("priors", [None, "limits", {"knee_flexion": (0.5, 0.2)}])
+def test_outer_loops_gauss_newton_step_equals_gtsams(leg, seed, priors):
+    """localize's outer loop takes the Gauss-Newton step from the factor's Jacobian in NumPy:
+    it equals GTSAM's ``graph.linearize(values).optimize()``, the cost ``graph.error`` and the
+    predicted decrease ``2 (lin.error(0) - lin.error(step))``, with weights and priors."""
+    sc, pm, em, rng = leg_frame(leg, CAMERA_DIST, seed, 1.0)
+    pose, q = perturb(sc.cam_T_model, sc.dofs, rng, rot=0.02, trans=0.02, dof=0.05)
+    weights = rng.uniform(0.2, 1.0, len(pm) + len(em))
+    graph = gtsam.NonlinearFactorGraph()
+    for f in (frame_factors(leg, CAMERA_DIST, pm, em, POSE_KEY, DOFS_KEY, 1.0, weights,
+                            cam_T_model=sc.cam_T_model, dofs=sc.dofs)
+              + dof_prior_factors(leg, DOFS_KEY, priors)):
+        graph.add(f)
+    values = gtsam.Values()
+    values.insert(POSE_KEY, pose)
+    values.insert(DOFS_KEY, q)
+    lin = graph.linearize(values)
+    want = lin.optimize()
+    want_step = np.concatenate([want.at(POSE_KEY), want.at(DOFS_KEY)])
+    want_step2 = 2.0 * (lin.error(gtsam.VectorValues.Zero(want)) - lin.error(want))
+
+    res = FrameResiduals(leg, CAMERA_DIST, pack_matches(leg, pm, em), 1.0, weights)
+    res.linearize_noise(sc.cam_T_model, sc.dofs)  # as frame_factors(cam_T_model=, dofs=)
+    e, H = res.whitened_jacobian(pose.matrix(), q)
+    prior = _NormalPrior(leg.n_dofs, *_resolve_priors(leg, priors))
+    step, step2, cost = _gauss_newton_step(e, H, prior, q)
+    np.testing.assert_allclose(step, want_step, rtol=0,
+                               atol=TOL["solve_same_rel"] * np.abs(want_step).max())
+    assert cost == pytest.approx(graph.error(values), rel=TOL["solve_same_rel"])
+    assert step2 == pytest.approx(want_step2, rel=1e-8)  # a difference of two GTSAM errors
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_rank_check_bound_agrees_with_eigenvalues(seed):
+    """The Cholesky bound only short-cuts the eigenvalue test: _check_determined raises exactly
+    when the column-normalised normal matrix has an eigenvalue ratio below RANK_RTOL²,
+    including ratios just either side of it."""
+    rng = np.random.default_rng(seed)
+    names = [f"p{i}" for i in range(9)]
+    for ratio in (1.0, 1e-4, 1e-6, 0.3e-7, 3e-7, 1e-8, 1e-12, 0.0):
+        U, _ = np.linalg.qr(rng.normal(size=(40, 9)))
+        V, _ = np.linalg.qr(rng.normal(size=(9, 9)))
+        s = np.geomspace(1.0, max(ratio, 1e-300), 9) if ratio > 0 else np.r_[np.ones(8), 0.0]
+        H = (U * s) @ V.T * rng.uniform(0.1, 10.0, 9)  # arbitrary column scales
+        A = H.T @ H
+        d = 1.0 / np.sqrt(np.diag(A))
+        ev = np.linalg.eigvalsh(A * d * d[:, None])
+        deficient = ev[0] < RANK_RTOL ** 2 * ev[-1]
+        if deficient:
+            with pytest.raises(UnderconstrainedError, match="do not determine all 9 unknowns"):
+                _check_determined(names, A.copy(), 20, 0)
+        else:
+            _check_determined(names, A.copy(), 20, 0)

@@ -151,6 +151,9 @@ class FrameResiduals:
             Dinv_all = np.linalg.inv(_pixel_from_normalized_jacobian(camera, xy_all))
         else:  # as Camera.normalized_from_pixels without distortion
             xy_all = (pixels - (camera.cx, camera.cy)) / (camera.fx, camera.fy)
+        self.distorted = distorted
+        #: undistorted normalised coordinates of the pixels: points, edge ends a, edge ends b
+        self.pixels_normalized = xy_all
         # residual rows (o, b): normal (3,) and d normal / d pixels (3, 4); points use the
         # first 2 pixel coordinates
         self.normals_cam = normals = np.empty((n_obs, 2, 3))

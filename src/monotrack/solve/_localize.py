@@ -9,7 +9,9 @@ depend on where the model points are (depth, position along an edge), are re-lin
 solution, and with a robust loss the per-observation weights are recomputed (iteratively
 reweighted least squares, IRLS: ``w_o = rho'(|e_o|) / |e_o|`` on the whitened 2-vector ``e_o``
 of observation o, GTSAM's ``noiseModel.mEstimator`` weights, vectorised). Then the Gauss-Newton
-step of the re-weighted problem is computed; the loop stops when the step is negligible
+step of the re-weighted problem is computed (in NumPy from the factor's analytic Jacobian and the
+prior rows: what ``graph.linearize(values).optimize()`` gives, without GTSAM's per-call
+overhead; GTSAM linearises once more at the solution for ``Marginals``); the loop stops when the step is negligible
 (``δᵀ Σ⁻¹ δ < CONVERGED_STEP2``) and the noise / weights changed by less than ``outer_rtol``.
 Otherwise the step is taken if it is within a standard deviation and lowers the cost (one
 Gauss-Newton iteration, much cheaper than a new LM run), else LM runs again. Since that test,
@@ -23,6 +25,7 @@ whole factor's error, and one factor holds the whole frame.
 from __future__ import annotations
 
 import functools
+import math
 import weakref
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
@@ -30,6 +33,9 @@ from typing import Mapping, Sequence
 import gtsam
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy.linalg.lapack import dpotrf as _dpotrf
+from scipy.linalg.lapack import dpotrs as _dpotrs
+from scipy.linalg.lapack import dtrtri as _dtrtri
 
 from monotrack.camera import Camera
 from monotrack.errors import InputError
@@ -83,13 +89,32 @@ _WEIGHTS = {"huber": _huber_weights, "cauchy": _cauchy_weights, "tukey": _tukey_
 
 
 @functools.lru_cache(maxsize=16)
-def _lm_params(max_iterations: int, rtol: float) -> gtsam.LevenbergMarquardtParams:
-    """LM parameters (cached: never modified; the optimiser copies them)."""
+def _lm_params(max_iterations: int, rtol: float, has_dofs: bool = True
+               ) -> gtsam.LevenbergMarquardtParams:
+    """LM parameters (cached: never modified; the optimiser copies them).
+
+    Sequential Cholesky on the fixed ordering (pose, DOFs): the graph has one or two variables,
+    so GTSAM's multifrontal machinery and COLAMD ordering are pure overhead there.
+    """
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(int(max_iterations))
     params.setRelativeErrorTol(rtol)
     params.setAbsoluteErrorTol(1e-12)
+    params.setLinearSolverType("SEQUENTIAL_CHOLESKY")
+    ordering = gtsam.Ordering()
+    ordering.push_back(POSE_KEY)
+    if has_dofs:
+        ordering.push_back(DOFS_KEY)
+    params.setOrdering(ordering)
     return params
+
+
+def _values(pose: gtsam.Pose3, q: np.ndarray) -> gtsam.Values:
+    values = gtsam.Values()
+    values.insert(POSE_KEY, pose)
+    if len(q):
+        values.insert(DOFS_KEY, q)
+    return values
 
 
 class UnderconstrainedError(InputError):
@@ -148,8 +173,8 @@ class Localization:
 
     def _pixels(self) -> tuple[np.ndarray, np.ndarray]:
         if self._pixel_cache is None:
-            camera, packed, res, T, q = self._pixel_data
-            self._pixel_cache = _pixel_residuals(camera, packed, res.points_cam(T, q))
+            camera, res, T, q = self._pixel_data
+            self._pixel_cache = _pixel_residuals(camera, res, res.points_cam(T, q))
         return self._pixel_cache
 
     @property
@@ -286,28 +311,101 @@ def _prior_factor(key: int, k: int, idx: np.ndarray, means: np.ndarray,
                               _DofPriorError(key, k, idx, means, sigmas))
 
 
+class _NormalPrior:
+    """The DOF priors' terms of the Gauss-Newton system (the prior factor's rows, unit noise):
+    ``e_p = (q[idx] − means) / sigmas``, ``H_p = diag(1 / sigmas)`` on columns ``6 + idx``."""
+
+    def __init__(self, k: int, idx: np.ndarray, means: np.ndarray, sigmas: np.ndarray):
+        self.cols = 6 + idx
+        self.means = means
+        self.inv_sigmas = 1.0 / sigmas
+        self.inv_sigmas2 = self.inv_sigmas ** 2
+        self.active = k > 0 and len(idx) > 0
+
+    def cost(self, q: np.ndarray) -> float:
+        """``0.5 |e_p|²``."""
+        if not self.active:
+            return 0.0
+        ep = (q[self.cols - 6] - self.means) * self.inv_sigmas
+        return 0.5 * float(ep @ ep)
+
+    def add_hessian(self, A: np.ndarray) -> np.ndarray:
+        """``A + H_pᵀ H_p`` (in place; the names of a mapping are unique)."""
+        if self.active:
+            A[self.cols, self.cols] += self.inv_sigmas2
+        return A
+
+    def add_gradient(self, g: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """``g + H_pᵀ e_p`` (in place)."""
+        if self.active:
+            g[self.cols] += (q[self.cols - 6] - self.means) * self.inv_sigmas2
+        return g
+
+
+def _gauss_newton_step(e: np.ndarray, H: np.ndarray, prior: _NormalPrior, q: np.ndarray
+                       ) -> tuple[np.ndarray, float, float]:
+    """The Gauss-Newton step of the whitened factors plus the priors, from their Jacobian.
+
+    What ``graph.linearize(values).optimize()`` gives (tests/test_localize.py checks), without
+    GTSAM's per-call machinery: Cholesky of ``HᵀH`` (+ priors).
+
+    Returns
+    -------
+    step : ndarray, shape (6 + k,)
+        ``δ = −(HᵀH)⁻¹ Hᵀe`` in the pose's local coordinates, then the DOFs.
+    step2 : float
+        ``δᵀ HᵀH δ``: twice the predicted decrease, ``δᵀ Σ⁻¹ δ`` with Σ the covariance.
+    cost : float
+        ``0.5 |e|²`` + the priors' ``0.5 |e_p|²`` (= ``graph.error``).
+
+    Raises
+    ------
+    UnderconstrainedError
+        When ``HᵀH`` is not positive definite (GTSAM's IndeterminantLinearSystem).
+    """
+    chol, info = _dpotrf(prior.add_hessian(H.T @ H), lower=1, clean=0)
+    if info != 0:
+        raise UnderconstrainedError(
+            "the linear system became indeterminate at the solution: the observations "
+            "do not determine all unknowns there (e.g. IRLS gave most matches a zero "
+            "weight); add matches or priors", None, "point_matches/edge_matches")
+    g = prior.add_gradient(e @ H, q)
+    step = _dpotrs(chol, g, lower=1)[0]
+    np.negative(step, out=step)
+    return step, -float(g @ step), 0.5 * float(e @ e) + prior.cost(q)
+
+
 # ---------------------------------------------------------------------- checks
-def _check_determined(names: list[str], H: np.ndarray, n_obs: int, n_priors: int) -> None:
-    n = H.shape[1]
+def _check_determined(names: list[str], A: np.ndarray, n_obs: int, n_priors: int) -> None:
+    """Raise UnderconstrainedError unless the normal matrix ``A = HᵀH`` (n, n) has full rank.
+
+    Rank test on the column-normalised ``A_n`` (unit diagonal): full rank when its smallest
+    eigenvalue is at least ``RANK_RTOL²`` times its largest. A Cholesky factor ``C`` of ``A_n``
+    bounds that cheaply and conservatively: ``λ_min ≥ 1 / |C⁻¹|_F²`` and ``λ_max ≤ trace = n``;
+    only when the bound does not settle it are the eigenvalues computed.
+    """
+    n = A.shape[1]
     m = 2 * n_obs + n_priors
     if m < n:
         raise UnderconstrainedError(
             f"{n_obs} observations and {n_priors} priors give {m} constraints for {n} unknowns "
             f"({', '.join(names)}); add matches or priors (priors='limits')", None,
             "point_matches/edge_matches")
-    A = H.T @ H
-    scale2 = np.diag(A)
+    scale2 = A.diagonal()
     if not (scale2 > 0).all():
         free = [names[i] for i in np.flatnonzero(~(scale2 > 0))]
         raise UnderconstrainedError(
             f"no observation constrains {', '.join(free)}; add matches on the parts they move or "
             f"priors on them", None, "point_matches/edge_matches")
-    # eigenvalues of the column-normalised normal matrix: squared singular values
-    scale = np.sqrt(scale2)
-    An = A / np.outer(scale, scale)
-    ev = np.linalg.eigvalsh(An)
+    inv_scale = 1.0 / np.sqrt(scale2)
+    An = A * inv_scale * inv_scale[:, None]
+    chol, info = _dpotrf(An, lower=1, clean=1)
+    if info == 0:
+        chol_inv, info = _dtrtri(chol, lower=1)
+        if info == 0 and float(np.einsum("ij,ij->", chol_inv, chol_inv)) * n * RANK_RTOL ** 2 <= 1:
+            return
+    ev, V = np.linalg.eigh(An)
     if ev[0] < RANK_RTOL ** 2 * ev[-1]:
-        ev, V = np.linalg.eigh(An)
         v = V[:, 0]
         involved = [names[i] for i in np.flatnonzero(np.abs(v) > 0.3 * np.abs(v).max())]
         rank = int(np.sum(ev >= RANK_RTOL ** 2 * ev[-1]))
@@ -409,12 +507,9 @@ def localize(model: ArticulatedModel, camera: Camera,
     res = FrameResiduals(model, camera, packed, sigma_px)
     T0 = pose0.matrix()
     res._linearize_noise(T0, q0)
-    _, H0 = res.whitened_jacobian(T0, q0)
-    if n_priors:
-        Hp = np.zeros((n_priors, 6 + k))
-        Hp[np.arange(n_priors), 6 + prior_idx] = 1.0 / prior_sigmas
-        H0 = np.vstack([H0, Hp])
-    _check_determined(names, H0, packed.n_observations, n_priors)
+    prior = _NormalPrior(k, prior_idx, prior_means, prior_sigmas)
+    _, H0 = res.whitened_jacobian(T0, q0)  # cached: LM's first linearisation reuses it
+    _check_determined(names, prior.add_hessian(H0.T @ H0), packed.n_observations, n_priors)
 
     dkey = DOFS_KEY if k else None
     graph = gtsam.NonlinearFactorGraph()
@@ -425,22 +520,19 @@ def localize(model: ArticulatedModel, camera: Camera,
     # re-linearised at its end (the outer loop's test decides convergence): a loose relative
     # tolerance saves LM's last, confirming iteration; later passes (and a single pass,
     # max_outer=1) use the tight one
-    params = _lm_params(int(max_iterations), LM_RTOL)
-    params_first = _lm_params(int(max_iterations), LM_FIRST_RTOL) if max_outer > 1 else params
-
-    values = gtsam.Values()
-    values.insert(POSE_KEY, pose0)
-    if k:
-        values.insert(DOFS_KEY, q0)
+    params = _lm_params(int(max_iterations), LM_RTOL, bool(k))
+    params_first = (_lm_params(int(max_iterations), LM_FIRST_RTOL, bool(k)) if max_outer > 1
+                    else params)
     iterations = 0
     hit_cap = False
     outer = 0
     weight_fn = _WEIGHTS[robust] if robust is not None else None
 
-    def lm_pass(values: gtsam.Values, params: gtsam.LevenbergMarquardtParams) -> gtsam.Values:
+    def lm_pass(pose: gtsam.Pose3, q: np.ndarray, params: gtsam.LevenbergMarquardtParams
+                ) -> tuple[gtsam.Pose3, np.ndarray]:
         nonlocal iterations, hit_cap
         try:
-            opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+            opt = gtsam.LevenbergMarquardtOptimizer(graph, _values(pose, q), params)
             values = opt.optimize()
         except RuntimeError as exc:
             if "ndetermin" in str(exc):
@@ -451,13 +543,12 @@ def localize(model: ArticulatedModel, camera: Camera,
             raise
         iterations += opt.iterations()
         hit_cap |= opt.iterations() >= max_iterations
-        return values
+        return values.atPose3(POSE_KEY), (values.atVector(DOFS_KEY) if k else q0)
 
-    values = lm_pass(values, params_first)
+    pose, q = lm_pass(pose0, q0, params_first)
     outer = 1
     while True:
-        T = values.atPose3(POSE_KEY).matrix()
-        q = values.atVector(DOFS_KEY) if k else np.zeros(0)
+        T = pose.matrix()
         # re-linearise the noise (and the IRLS weights) at the current solution
         old_L, old_w = res.whitening, res.weights
         L = res._whitening_at(T, q)
@@ -468,36 +559,31 @@ def localize(model: ArticulatedModel, camera: Camera,
             change = max(change, np.abs(w - old_w).max())
             res.weights = w
         res.set_whitening(L)
-        # the Gauss-Newton step left with the new noise; its predicted decrease is
+        # the Gauss-Newton step left with the new noise, from the factors' own analytic
+        # Jacobian (what graph.linearize would hand to GTSAM); its predicted decrease is
         # 0.5 δᵀ Σ⁻¹ δ (Σ the covariance at the solution)
-        lin = graph.linearize(values)
-        try:
-            step = lin.optimize()
-        except RuntimeError as exc:
-            if "ndetermin" in str(exc):
-                raise UnderconstrainedError(
-                    "the linear system became indeterminate at the solution: the observations "
-                    "do not determine all unknowns there (e.g. IRLS gave most matches a zero "
-                    "weight); add matches or priors", None, "point_matches/edge_matches") from None
-            raise
-        cost_here = float(lin.error(gtsam.VectorValues.Zero(step)))  # = graph.error(values)
-        step2 = 2.0 * (cost_here - float(lin.error(step)))
+        e, H = res.whitened_jacobian(T, q)
+        step, step2, cost_here = _gauss_newton_step(e, H, prior, q)
         settled = step2 < CONVERGED_STEP2 and change <= outer_rtol
         if settled or outer >= max_outer:
             break
         outer += 1
         # near the minimum (step within a standard deviation) one Gauss-Newton step is enough
         # and much cheaper than another LM run; fall back to LM if it does not decrease
-        trial = values.retract(step) if step2 < 1.0 else None
-        if trial is not None and graph.error(trial) < cost_here:
-            values = trial
-            iterations += 1
-        else:
-            values = lm_pass(values, params)
+        if step2 < 1.0:
+            pose_t = pose.retract(step[:6])
+            q_t = q + step[6:]
+            e_t = res.whitened(pose_t.matrix(), q_t)
+            if 0.5 * float(e_t @ e_t) + prior.cost(q_t) < cost_here:
+                pose, q = pose_t, q_t
+                iterations += 1
+                continue
+        pose, q = lm_pass(pose, q, params)
 
-    # covariance on the final linearisation (noise at the solution)
+    # covariance from GTSAM's linearisation of the graph at the solution (noise there)
+    values = _values(pose, q)
     try:
-        marginals = gtsam.Marginals(lin, values)
+        marginals = gtsam.Marginals(graph.linearize(values), values)
     except RuntimeError as exc:
         if "ndetermin" in str(exc):
             raise UnderconstrainedError(
@@ -509,35 +595,50 @@ def localize(model: ArticulatedModel, camera: Camera,
         cov = marginals.jointMarginalCovariance([POSE_KEY, DOFS_KEY]).fullMatrix()
     else:
         cov = marginals.marginalCovariance(POSE_KEY)
-    cost = cost_here  # = graph.error(values), on the final linearisation
+    cost = cost_here  # = graph.error(values), with the final noise
     converged = bool(np.isfinite(cost) and settled and not hit_cap)
 
     r = res._distances(T, q)
     n_p = packed.n_points
     return Localization(
-        cam_T_model=values.atPose3(POSE_KEY), dofs=np.array(q, dtype=float), covariance=cov,
+        cam_T_model=pose, dofs=np.array(q, dtype=float), covariance=cov,
         iterations=int(iterations), cost=cost, converged=converged,
         point_residuals_m=r[:n_p], edge_residuals_m=r[n_p:], weights=res.weights.copy(),
         outer_iterations=outer, dof_names=model.dof_names,
-        _pixel_data=(camera, packed, res, T, q))
+        _pixel_data=(camera, res, T, q))
 
 
-def _pixel_residuals(camera: Camera, packed, points_cam: np.ndarray
+def _pixel_residuals(camera: Camera, res: FrameResiduals, points_cam: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray]:
-    """(point reprojection errors (n_p, 2), edge endpoint-to-line distances (n_e, 2)), pixels."""
-    n_p = packed.n_points
-    pix, _ = camera.project(points_cam[:n_p])
+    """(point reprojection errors (n_p, 2), edge endpoint-to-line distances (n_e, 2)), pixels.
+
+    The image lines' ends are the undistorted pixels ``K (x, y, 1)`` of the normalised
+    coordinates the residuals were built from (``Camera.undistort_pixels``, without undistorting
+    again); without distortion the points are projected in place (``Camera.project``'s formula,
+    which the general path keeps for distortion and for points it flags invalid).
+    """
+    packed = res.matches
+    n_p, n_e = packed.n_points, packed.n_edges
+    P = points_cam[:n_p]
+    if not res.distorted and (P[:, 2] > 1e-9).all() and math.isfinite(P.sum()):
+        pix = P[:, :2] / P[:, 2:3]
+        pix *= (camera.fx, camera.fy)
+        pix += (camera.cx, camera.cy)
+    else:
+        pix, _ = camera.project(P)
     point_px = pix - packed.point_pixels
-    edge_px = np.zeros((packed.n_edges, 2))
-    if packed.n_edges:
+    edge_px = np.zeros((n_e, 2))
+    if n_e:
         E = points_cam[n_p:].reshape(-1, 2, 3)
         with np.errstate(divide="ignore", invalid="ignore"):
-            e_px = np.stack([camera.fx * E[..., 0] / E[..., 2] + camera.cx,
-                             camera.fy * E[..., 1] / E[..., 2] + camera.cy], axis=-1)
-        a = camera.undistort_pixels(packed.edge_pixels[:, 0])
-        b = camera.undistort_pixels(packed.edge_pixels[:, 1])
+            e_px = E[..., :2] / E[..., 2:3]
+        e_px *= (camera.fx, camera.fy)
+        e_px += (camera.cx, camera.cy)
+        ab = res.pixels_normalized[n_p:].reshape(2, n_e, 2) * (camera.fx, camera.fy)
+        ab += (camera.cx, camera.cy)
+        a, b = ab[0], ab[1]
         d = b - a
         rel = e_px - a[:, None, :]
         edge_px = (d[:, None, 0] * rel[..., 1] - d[:, None, 1] * rel[..., 0]) \
-            / np.linalg.norm(d, axis=1)[:, None]
+            / np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])[:, None]
     return point_px, edge_px
