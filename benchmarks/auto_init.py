@@ -19,6 +19,11 @@ Sequences (600 frames at 60 fps, ten crank turns, PNG): ``ref`` (the reference: 
 side), ``oblique`` (cycling-leg, oblique view), ``pipes`` (pvc-pipes, side) and
 ``pipes-oblique`` (pvc-pipes, oblique). A sequence lives in ``WORK/NAME`` for seed 0 and
 ``WORK/NAME-sSEED`` otherwise.
+
+The synthetic motion repeats every crank turn (60 frames at 60 rpm and 60 fps; the seed changes
+the texture and the noise, not the motion): a step dividing 60 tests few distinct poses (``--step
+20`` or ``40``: 3). The summary counts the distinct poses tested; a step coprime with 60 (``--step
+19``: 32 frames, 32 poses) tests one pose per frame.
 """
 
 from __future__ import annotations
@@ -82,6 +87,7 @@ def run_sequence(seq: Path, step: int, start: int, limit: int | None,
     meta = json.loads((seq / "meta.json").read_text())
     bend = model.dof_index(meta["scene"]["bend_dof"])
     rows = []
+    poses = []
     frames_file = meta["frames_file"]
     video = open_video(seq / "frames" if frames_file.startswith("frames/") else seq / frames_file)
     for k, image in video.frames(start, None):
@@ -93,6 +99,7 @@ def run_sequence(seq: Path, step: int, start: int, limit: int | None,
         r = auto_init(model, camera, image)
         sec = time.perf_counter() - t0
         T = truth.pose(k)
+        poses.append(np.concatenate([T.matrix()[:3].ravel(), truth.dofs[k]]))
         if symmetric and np.sign(r.dofs[bend]) != np.sign(truth.dofs[k, bend]):
             r.cam_T_model, r.dofs = half_turn(r.cam_T_model, r.dofs, bend)
         bend_err = float(np.degrees(r.dofs[bend] - truth.dofs[k, bend]))
@@ -110,7 +117,9 @@ def run_sequence(seq: Path, step: int, start: int, limit: int | None,
     secs = np.array([r["seconds"] for r in rows])
     bend_abs = np.abs([r["bend_err_deg"] for r in rows])
     root = np.array([r["root_err_mm"] for r in rows])
+    distinct = len(np.unique(np.round(np.array(poses), 6), axis=0)) if poses else 0
     summary = {"sequence": seq.name, "frames_tested": len(rows), "step": step,
+               "distinct_poses": distinct,
                "success_rate": float(ok.mean()), "failures": [r["frame"] for r in rows
                                                               if not r["ok"]],
                "bend_err_deg_median": float(np.median(bend_abs)),
@@ -142,7 +151,8 @@ def main(argv=None) -> int:
         results[name] = run_sequence(seq, args.step, args.start, args.limit, sym)
     for name, r in results.items():
         s = r["summary"]
-        print(f"{name}: {100 * s['success_rate']:.1f} % of {s['frames_tested']} frames; "
+        print(f"{name}: {100 * s['success_rate']:.1f} % of {s['frames_tested']} frames "
+              f"({s['distinct_poses']} distinct poses); "
               f"|bend err| median {s['bend_err_deg_median']:.2f} deg (p95 "
               f"{s['bend_err_deg_p95']:.2f}); root err median {s['root_err_mm_median']:.1f} mm "
               f"(p95 {s['root_err_mm_p95']:.1f}); {s['seconds_median']:.2f} s per init "

@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 
 from monotrack.errors import InputError
-from monotrack.init import Clicks, auto_init, manual_init, read_clicks, silhouette, write_clicks
-from monotrack.init._auto import depth_mirror, root_is_above
+from monotrack.init import (AutoInitConfig, Clicks, auto_init, manual_init, read_clicks,
+                            silhouette, write_clicks)
+from monotrack.init._auto import depth_mirror, refine_on_silhouette, root_is_above
 from monotrack.init._manual import _similarity_2d
-from monotrack.init._search import (HullModel, Hypothesis, dof_grid, fibonacci_directions,
-                                    rotation_to_z)
+from monotrack.init._search import (BoundaryBand, HullModel, Hypothesis, convex_coverage,
+                                    dof_grid, fibonacci_directions, rotation_to_z, soft_iou)
 from monotrack.io import read_init
 from monotrack.render import render
 from monotrack.synth import SynthConfig, Synthesizer, write_sequence
@@ -76,6 +77,21 @@ def test_silhouette_matches_the_rendered_body(leg_frame):
     truth = render(s.model, s.camera, T, q).mask
     inter = np.count_nonzero(sil & truth)
     assert inter / np.count_nonzero(sil | truth) > 0.97
+
+
+def test_sharp_silhouette_keeps_the_concave_corners():
+    # an L-shaped dark body with a light 2 x 2 spot inside: the smoothed silhouette fills the
+    # inner corner (blur + closing), the sharp one keeps it and fills only the enclosed spot
+    img = np.full((80, 80), 235, np.uint8)
+    img[10:60, 10:25] = 60
+    img[45:60, 10:60] = 60
+    img[30:32, 15:17] = 200
+    body = img < 128
+    body[30:32, 15:17] = True
+    sharp = silhouette(img, smooth=False)
+    assert np.array_equal(sharp, body)
+    smooth = silhouette(img)
+    assert (smooth & ~body).sum() > 0 and smooth[44, 25]  # the corner pixel filled
 
 
 def test_auto_init_finds_the_leg(leg_frame):
@@ -140,22 +156,96 @@ def test_root_above_prior(pipes_frame, leg_frame):
         assert not root_is_above(s.model, hulls, Hypothesis(U, q))
 
 
-def test_auto_init_finds_the_pipes_up_to_their_symmetry(pipes_frame):
-    """Upper/lower told apart by the scene prior; the half-turn symmetry is exact.
+def _up_to_half_turn(T, dofs, q_true):
+    """The pipes' exact symmetry: the root's half-turn about its axis with the hinge negated."""
+    T = np.asarray(T.matrix() if hasattr(T, "matrix") else T, float)
+    if np.sign(dofs[0]) != np.sign(q_true[0]):
+        return T @ np.diag([-1.0, -1.0, 1.0, 1.0]), -np.asarray(dofs, float)
+    return T, np.asarray(dofs, float)
 
-    The bend is held to the success criterion; the root only to "not swapped" (the swapped
-    pipes put it ~0.7 m off): the pipes' depth is the weak direction (10.4 mm off on this
-    frame, see docs/init.md for the measured rates).
+
+@pytest.fixture(scope="module")
+def pipes_frame_0(pipes_frame):
+    s = pipes_frame[0]
+    T, Q = s.truth(np.array([0.0]))
+    return s, T[0], Q[0], s.frame(0, T[0], Q[0])
+
+
+def test_auto_init_finds_the_pipes_up_to_their_symmetry(pipes_frame, pipes_frame_0):
+    """Upper/lower told apart by the scene prior, the half-turn symmetry is exact, the depth
+    fixed by the silhouette polish: the full 2 degrees / 10 mm success criterion.
+
+    Both frames failed before the polish (root 10.4 mm and 50 mm off: the thin pipes' depth
+    and out-of-plane tilt, which the limb lines leave nearly free; docs/init.md).
     """
+    for s, T, q, img in (pipes_frame, pipes_frame_0):
+        r = auto_init(s.model, s.camera, img)
+        R, dofs = _up_to_half_turn(r.cam_T_model, r.dofs, q)
+        assert abs(np.degrees(dofs[0] - q[0])) < TOL_INIT_BEND_DEG
+        assert np.linalg.norm(R[:3, 3] - T[:3, 3]) < TOL_INIT_ROOT_M
+        assert r.iou > 0.985
+
+
+def test_silhouette_polish_fixes_the_pipes_depth(pipes_frame):
+    """From the truth slid 30 mm along the root's viewing ray and tilted 4 degrees out of the
+    image plane (the failures' error pattern: nearly the same limb lines), the polish on the
+    sub-pixel silhouette IoU brings the root back within the 10 mm criterion."""
     s, T, q, img = pipes_frame
-    r = auto_init(s.model, s.camera, img)
-    if np.sign(r.dofs[0]) != np.sign(q[0]):  # the half-turn of the root, hinge negated
-        R = r.cam_T_model.matrix() @ np.diag([-1.0, -1.0, 1.0, 1.0])
-        dofs = -r.dofs
-    else:
-        R, dofs = r.cam_T_model.matrix(), r.dofs
+    sil = silhouette(img, smooth=False)
+    o = T[:3, 3]
+    Ry = cv2.Rodrigues(np.array([0.0, np.radians(4.0), 0.0]))[0]
+    T0 = np.eye(4)
+    T0[:3, :3] = Ry @ T[:3, :3]
+    T0[:3, 3] = o - 0.030 * o / np.linalg.norm(o)
+    hulls = HullModel(s.model, s.camera)
+    assert np.linalg.norm(T0[:3, 3] - o) > 0.025
+    T1, q1, score, n = refine_on_silhouette(s.model, s.camera, sil, T0, q, hulls)
+    R, dofs = _up_to_half_turn(T1, q1, q)
+    assert np.linalg.norm(R[:3, 3] - o) < TOL_INIT_ROOT_M
     assert abs(np.degrees(dofs[0] - q[0])) < TOL_INIT_BEND_DEG
-    assert np.linalg.norm(R[:3, 3] - T[:3, 3]) < 0.1  # the upper end found, not the lower
+    band = BoundaryBand(sil, 3)
+    start = soft_iou(convex_coverage(hulls.polygons(hulls.points_cam(T0, q)), band.points), band)
+    assert score > start and n > 1
+
+
+def test_convex_coverage_is_unbiased_and_smooth():
+    # a 20 x 12 pixel rectangle and a 12-gon of radius 9 px, shifted by sub-pixel steps: the
+    # coverage sums to the area (a rasterised mask jumps by whole pixels) and moves smoothly;
+    # exact along the edges, it over-counts by at most 1/4 pixel at each corner (outside a
+    # corner the nearest edge line is nearer than the corner)
+    v, u = np.mgrid[0:60, 0:60]
+    pts = np.stack([u.ravel(), v.ravel()], axis=1).astype(float)
+    a = np.linspace(0, 2 * np.pi, 12, endpoint=False) + 0.3
+    gon = np.stack([9 * np.cos(a), 9 * np.sin(a)], axis=1)
+    gon_area = 0.5 * 12 * 81 * np.sin(2 * np.pi / 12)
+    rect = np.array([[0, 0], [20, 0], [20, 12], [0, 12]], float)
+    sums = []
+    for dx in np.linspace(0, 1, 11):
+        off = np.array([10.2 + dx, 20.7 + 0.3 * dx])
+        c_rect = convex_coverage([rect + off], pts)
+        c_gon = convex_coverage([(gon + off + 20)[::-1]], pts)  # either orientation
+        assert -1e-9 <= c_rect.sum() - 240.0 <= 4 * 0.25
+        assert abs(c_gon.sum() - gon_area) < 0.01 * gon_area
+        sums.append(c_gon.sum())
+        assert ((c_rect >= 0) & (c_rect <= 1)).all()
+    assert np.abs(np.diff(sums)).max() < 1.0
+    # union: the maximum, not the sum
+    both = convex_coverage([rect + 10, rect + 10], pts)
+    assert np.allclose(both, convex_coverage([rect + 10], pts))
+    mask = np.zeros((60, 60), bool)
+    mask[20:30, 15:40] = True
+    band = BoundaryBand(mask, 3)
+    assert np.isclose(soft_iou(band.inside, band), 1.0) and band.n_interior == 4 * 19
+
+
+def test_hull_convexity_gates_the_polish(pipes_frame, leg_frame):
+    assert HullModel(pipes_frame[0].model, pipes_frame[0].camera).convex.all()
+    leg = HullModel(leg_frame[0].model, leg_frame[0].camera)
+    assert not leg.convex.all()  # the lofted thigh: its hull over-fills its outline
+    with pytest.raises(InputError, match="silhouette_polish"):
+        AutoInitConfig(silhouette_polish="yes")
+    with pytest.raises(InputError, match="silhouette_iterations"):
+        AutoInitConfig(silhouette_iterations=0)
 
 
 def test_auto_init_rejects_an_empty_image(leg_frame):

@@ -3,7 +3,8 @@
 Owns the clicks file (:func:`read_clicks`, :func:`write_clicks`), manual initialisation from
 clicked model landmarks (:func:`manual_init`), automatic initialisation from the dark-on-white
 silhouette (:func:`auto_init`: coarse multi-start, local IoU search, localisation on the
-limbs), and the check overlay (:func:`init_overlay`). See docs/init.md.
+limbs, sub-pixel silhouette polish), and the check overlay (:func:`init_overlay`). See
+docs/init.md.
 """
 
 from monotrack.init._auto import (
@@ -12,6 +13,7 @@ from monotrack.init._auto import (
     auto_init,
     coarse_hypotheses,
     refine_on_limbs,
+    refine_on_silhouette,
     silhouette,
 )
 from monotrack.init._clicks import Clicks, read_clicks, write_clicks
@@ -27,6 +29,7 @@ __all__ = [
     "manual_init",
     "read_clicks",
     "refine_on_limbs",
+    "refine_on_silhouette",
     "silhouette",
     "write_clicks",
 ]

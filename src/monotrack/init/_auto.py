@@ -19,6 +19,12 @@ Stages (docs/init.md):
    image's dark/white steps (the tracker's limb registration, search window shrinking from wide
    to the tracker's own), solved by :func:`monotrack.localize` with a Cauchy loss and DOF
    priors, then scored by the IoU of the Z-buffer rendering with the silhouette. The best wins.
+5. **Silhouette polish** (:func:`refine_on_silhouette`, for models of convex parts): every
+   final is fitted to a sub-pixel coverage model of the sharp silhouette (Levenberg–Marquardt
+   in coordinates whitened by the image Jacobian); the best soft IoU wins if the rendering's
+   IoU is not lower. Limb lines leave a thin cylinder's depth and out-of-plane tilt nearly
+   free (each point may slide along its viewing ray); the silhouette's widths and ends fix
+   them.
 """
 
 from __future__ import annotations
@@ -33,21 +39,25 @@ import numpy as np
 from monotrack.camera import Camera
 from monotrack.errors import InputError
 from monotrack.init._search import (
+    BoundaryBand,
     HullModel,
     Hypothesis,
+    convex_coverage,
     dof_grid,
     fibonacci_directions,
     iou,
     mask_moments,
     rot_z,
     rotation_to_z,
+    soft_iou,
 )
 from monotrack.model import ArticulatedModel
 from monotrack.render import render
 from monotrack.solve import UnderconstrainedError, localize
 
 __all__ = ["AutoInitConfig", "InitResult", "auto_init", "coarse_hypotheses", "depth_mirror",
-           "refine_hypothesis_iou", "refine_on_limbs", "root_is_above", "silhouette"]
+           "refine_hypothesis_iou", "refine_on_limbs", "refine_on_silhouette", "root_is_above",
+           "silhouette"]
 
 
 @dataclass
@@ -98,6 +108,17 @@ class AutoInitConfig:
         the middle of their limits with sigma this fraction of half their range (0.5: ±10°
         of varus-valgus, ±20° of internal rotation for the leg); the grid's DOFs keep sigma
         = half their range.
+    silhouette_polish : bool or None
+        Polish the finals on the silhouette (:func:`refine_on_silhouette`). None (default):
+        when every part is convex (``HullModel.convex``: the projected hull is then the
+        part's exact outline), e.g. the pvc-pipes; not for the lofted leg, whose hulls
+        over-fill its outline. Every final of the limb stage (and the polished winner) is
+        polished; the best soft IoU wins if the rendering's IoU with the (sharp) silhouette
+        is not lower than the limb stage's winner's.
+    silhouette_band_px : int
+        Half-width of the band of silhouette-boundary pixels compared, pixels.
+    silhouette_iterations : int
+        Most Levenberg–Marquardt iterations of each polish.
     """
 
     n_directions: int = 300
@@ -114,6 +135,18 @@ class AutoInitConfig:
     mirrors: bool = True
     final_search_px: tuple = (12.0, 8.0, 8.0, 6.0, 6.0, 6.0)
     narrow_prior_fraction: float = 0.5
+    silhouette_polish: bool | None = None
+    silhouette_band_px: int = 3
+    silhouette_iterations: int = 30
+
+    def __post_init__(self) -> None:
+        if self.silhouette_polish not in (None, True, False):
+            raise InputError(f"silhouette_polish must be None (automatic), True or False, got "
+                             f"{self.silhouette_polish!r}", None, "silhouette_polish")
+        for name in ("silhouette_band_px", "silhouette_iterations"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise InputError(f"{name} must be a positive integer, got {v!r}", None, name)
 
 
 @dataclass
@@ -127,9 +160,10 @@ class InitResult:
     iou : float
         IoU of the rendered model with the image's silhouette.
     rms_px : float
-        RMS image residual of the final matches, pixels.
+        RMS image residual of the final matches, pixels (for :func:`auto_init`: of the last
+        limb localisation, before the silhouette polish).
     n_limbs, n_points : int
-        Matches of the final localisation.
+        Matches of the final localisation (idem).
     seconds : float
     candidates : list of Hypothesis
         The hypotheses localised last, best first (their score: IoU).
@@ -146,7 +180,8 @@ class InitResult:
 
 
 # --------------------------------------------------------------------------- silhouette
-def silhouette(image: np.ndarray, min_fraction: float = 0.05) -> np.ndarray:
+def silhouette(image: np.ndarray, min_fraction: float = 0.05, smooth: bool = True,
+               max_hole_px: int = 25) -> np.ndarray:
     """The dark body on the light background, shape (H, W), bool.
 
     Parameters
@@ -154,15 +189,35 @@ def silhouette(image: np.ndarray, min_fraction: float = 0.05) -> np.ndarray:
     image : ndarray, shape (H, W), uint8
     min_fraction : float
         Dark components smaller than this fraction of the largest are dropped.
+    smooth : bool
+        True: Gaussian blur (5×5, σ = 1 px) before the Otsu threshold and a 5×5 closing after
+        it (fills the texture's light spots; the coarse stages). False: the Otsu threshold of
+        the image itself, light holes of at most ``max_hole_px`` pixels filled: no blur or
+        closing to fill the body's concave corners (at the pvc-pipes' hinge they add 16–43
+        pixels), for the sub-pixel silhouette polish.
+    max_hole_px : int
+        With ``smooth=False``: enclosed light components up to this area count as body.
     """
     img = np.asarray(image)
     if img.ndim != 2 or img.dtype != np.uint8:
         raise InputError(f"expected a grey uint8 image (H, W), got {img.dtype} {img.shape}",
                          None, "image")
-    blur = cv2.GaussianBlur(img, (5, 5), 1.0)
-    _, dark = cv2.threshold(blur, 0, 1, cv2.THRESH_BINARY_INV + cv2.THRESH_OTSU)
-    dark = cv2.morphologyEx(dark, cv2.MORPH_CLOSE,
-                            cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
+    if smooth:
+        blur = cv2.GaussianBlur(img, (5, 5), 1.0)
+        _, dark = cv2.threshold(blur, 0, 1, cv2.THRESH_BINARY_INV + cv2.THRESH_OTSU)
+        dark = cv2.morphologyEx(dark, cv2.MORPH_CLOSE,
+                                cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
+    else:
+        _, dark = cv2.threshold(img, 0, 1, cv2.THRESH_BINARY_INV + cv2.THRESH_OTSU)
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(1 - dark, connectivity=4)
+        H, W = dark.shape
+        x, y = stats[:, cv2.CC_STAT_LEFT], stats[:, cv2.CC_STAT_TOP]
+        enclosed = ((x > 0) & (y > 0) & (x + stats[:, cv2.CC_STAT_WIDTH] < W)
+                    & (y + stats[:, cv2.CC_STAT_HEIGHT] < H))
+        holes = np.flatnonzero(enclosed & (stats[:, cv2.CC_STAT_AREA] <= max_hole_px))
+        holes = holes[holes > 0]
+        if len(holes):
+            dark[np.isin(labels, holes)] = 1
     n, labels, stats, _ = cv2.connectedComponentsWithStats(dark, connectivity=8)
     if n <= 1:
         return np.zeros(img.shape, bool)
@@ -415,6 +470,170 @@ def _robust_rms(loc, em) -> float:
     return float(np.sqrt(np.sum(w[:, None] * r * r) / max(2.0 * w.sum(), 1e-12)))
 
 
+def _perturbed(T: np.ndarray, q: np.ndarray, x: np.ndarray, center_model: np.ndarray,
+               lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The pose turned by ``x[:3]`` (rad, camera axes) about the body's centre, moved by
+    ``x[3:6]`` (m, camera axes), its DOFs moved by ``x[6:]`` (clipped to [lo, hi])."""
+    c = T[:3, :3] @ center_model + T[:3, 3]
+    Rd = cv2.Rodrigues(np.asarray(x[:3], float))[0]
+    out = np.eye(4)
+    out[:3, :3] = Rd @ T[:3, :3]
+    out[:3, 3] = Rd @ (T[:3, 3] - c) + c + x[3:6]
+    return out, np.clip(q + x[6:], lo, hi)
+
+
+def _image_basis(hulls: HullModel, T: np.ndarray, q: np.ndarray, lo: np.ndarray,
+                 hi: np.ndarray, floor: float = 1e-2, h: float = 1e-4) -> np.ndarray:
+    """Whitening basis of the perturbations: ``x = B y`` moves the hull vertices' pixels by
+    ``|y|`` pixels RMS along each column's direction (singular vectors of the image Jacobian;
+    singular values floored at ``floor`` × the largest, e.g. for a cylinder's roll).
+
+    Returns
+    -------
+    B : ndarray, shape (6 + k, 6 + k)
+    """
+    cam = hulls.camera
+    n = 6 + len(q)
+    cm = hulls.center_model
+
+    def pix(x):
+        P = hulls.points_cam(*_perturbed(T, q, x, cm, lo - 1.0, hi + 1.0))
+        return np.concatenate([cam.fx * P[:, 0] / P[:, 2], cam.fy * P[:, 1] / P[:, 2]])
+
+    J = np.empty((2 * len(hulls.points), n))
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = h
+        J[:, j] = (pix(e) - pix(-e)) / (2 * h)
+    _, S, Vt = np.linalg.svd(J / np.sqrt(len(hulls.points)), full_matrices=False)
+    return Vt.T / np.maximum(S, floor * S[0])
+
+
+def refine_on_silhouette(model: ArticulatedModel, camera: Camera, sil: np.ndarray,
+                         cam_T_model, dofs, hulls: HullModel | None = None, band_px: int = 3,
+                         max_iterations: int = 30, band: BoundaryBand | None = None
+                         ) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """Polish a pose on the silhouette with a smooth, sub-pixel coverage model.
+
+    The residuals are the projected part hulls' coverage of each pixel within ``band_px`` of
+    the silhouette's boundary (:func:`~monotrack.init._search.convex_coverage`) minus the
+    silhouette there (0 or 1). Unlike the IoU of a rasterised mask they change continuously
+    with the pose, so the perspective cues that fix a thin cylinder's distance and
+    out-of-plane tilt (its apparent width, ~0.1 pixel per cm at 2 m for a 40 mm pipe, and its
+    ends) are seen. Levenberg–Marquardt on the pose perturbation (rotation about the body's
+    centre, translation, DOFs) in coordinates whitened by the hull vertices' image Jacobian
+    (:func:`_image_basis`, re-computed each iteration), so every direction, the weak
+    depth/tilt ones included, moves the image comparably; the Jacobian by central differences
+    of 0.1 pixel. Exact for convex parts only (the projected hull is then the part's outline;
+    a part with more hull vertices than ``HullModel``'s ``max_points`` is subsampled and
+    slightly under-filled).
+
+    Parameters
+    ----------
+    model : ArticulatedModel
+    camera : Camera
+    sil : ndarray, shape (H, W), bool
+        The silhouette; :func:`silhouette` with ``smooth=False`` (no blur or closing to fill
+        the concave corners).
+    cam_T_model : gtsam.Pose3 or array-like, shape (4, 4)
+        Starting pose (rest model frame → camera frame).
+    dofs : array-like, shape (k,)
+        Starting DOFs (rad / m).
+    hulls : HullModel, optional
+    band_px : int
+        Half-width of the compared band, pixels.
+    max_iterations : int
+        Most Levenberg–Marquardt iterations.
+    band : BoundaryBand, optional
+        The band of ``sil`` (computed if not given; pass it to polish several poses).
+
+    Returns
+    -------
+    cam_T_model : ndarray, shape (4, 4)
+    dofs : ndarray, shape (k,)
+    score : float
+        Soft IoU (:func:`~monotrack.init._search.soft_iou`) of the coverage with the
+        silhouette at the result.
+    n_evals : int
+        Coverage evaluations.
+
+    Raises
+    ------
+    InputError
+        A silhouette not of the camera's size, a pose not 4×4, DOFs not of the model's
+        count, or non-finite numbers.
+    """
+    sil = np.asarray(sil)
+    if sil.shape != (camera.height, camera.width):
+        raise InputError(f"the silhouette is {sil.shape}, the camera {camera.width}x"
+                         f"{camera.height}", None, "sil")
+    T = cam_T_model.matrix() if isinstance(cam_T_model, gtsam.Pose3) else \
+        np.array(cam_T_model, float)
+    q = np.array(dofs, float).reshape(-1)
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise InputError("cam_T_model must be a finite 4x4 pose", None, "cam_T_model")
+    if q.shape != (model.n_dofs,) or not np.isfinite(q).all():
+        raise InputError(f"dofs must be {model.n_dofs} finite numbers, got {q.shape}", None,
+                         "dofs")
+    hulls = hulls or HullModel(model, camera)
+    lim = np.asarray(model.dof_limits, float).reshape(-1, 2)
+    lo, hi = lim[:, 0], lim[:, 1]
+    band = band if band is not None else BoundaryBand(sil, band_px)
+    cm = hulls.center_model
+    n = 6 + len(q)
+    h = 0.1  # finite-difference step, whitened units (pixels)
+
+    def resid(y, T, q, B):
+        P = hulls.points_cam(*_perturbed(T, q, B @ y, cm, lo, hi))
+        if not (P[:, 2] > 1e-3).all():
+            return None
+        uv, ok = camera.project(P)  # with the lens distortion
+        if not ok.all():
+            return None
+        polys = [cv2.convexHull(c) for c in np.split(uv.astype(np.float32), hulls.splits)]
+        return convex_coverage(polys, band.points) - band.inside
+
+    B = _image_basis(hulls, T, q, lo, hi)
+    r = resid(np.zeros(n), T, q, B)
+    n_evals = 1
+    if r is None or not len(r):
+        return T, q, 0.0, n_evals
+    f = float(r @ r)
+    lam = 1e-2
+    for _ in range(int(max_iterations)):
+        J = np.empty((len(r), n))
+        for j in range(n):
+            e = np.zeros(n)
+            e[j] = h
+            rp, rm = resid(e, T, q, B), resid(-e, T, q, B)
+            if rp is None or rm is None:  # a perturbation leaves the camera's view
+                J = None
+                break
+            J[:, j] = (rp - rm) / (2 * h)
+        n_evals += 2 * n
+        if J is None:
+            break
+        g, H = J.T @ r, J.T @ J
+        step = None
+        for _ in range(8):  # Levenberg–Marquardt damping
+            dy = -np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-9), g)
+            r2 = resid(dy, T, q, B)
+            n_evals += 1
+            if r2 is not None and float(r2 @ r2) < f:
+                step = dy
+                break
+            lam *= 4.0
+        if step is None:
+            break
+        T, q = _perturbed(T, q, B @ step, cm, lo, hi)
+        r, f = r2, float(r2 @ r2)
+        lam = max(lam / 3.0, 1e-6)
+        if np.linalg.norm(step) < 1e-3:
+            break
+        B = _image_basis(hulls, T, q, lo, hi)
+    return T, q, soft_iou(r + band.inside, band), n_evals
+
+
 def render_iou(model: ArticulatedModel, camera: Camera, sil: np.ndarray, cam_T_model,
                dofs) -> float:
     """IoU of the Z-buffer rendering with the silhouette (full resolution)."""
@@ -537,6 +756,21 @@ def auto_init(model: ArticulatedModel, camera: Camera, image: np.ndarray,
         if score2 >= best.score:  # kept only if the rendering fits the silhouette better
             pose, q, loc, em = pose2, q2, loc2, em2
     score = render_iou(model, camera, sil, pose, q)
+    polish = cfg.silhouette_polish
+    if polish is None:
+        polish = bool(hulls.convex.all())
+    if polish:
+        sharp = silhouette(img, smooth=False)
+        band = BoundaryBand(sharp, cfg.silhouette_band_px)
+        polished = [refine_on_silhouette(model, camera, sharp, T, d, hulls,
+                                         cfg.silhouette_band_px, cfg.silhouette_iterations,
+                                         band)
+                    for T, d in [(pose.matrix(), q)] + [(f.cam_T_model, f.dofs) for f in finals]]
+        T3, q3, _, _ = max(polished, key=lambda p: p[2])
+        # kept only if the rendering fits the (sharp) silhouette better than the limbs' winner
+        if render_iou(model, camera, sharp, T3, q3) >= render_iou(model, camera, sharp, pose, q):
+            pose, q = gtsam.Pose3(T3), q3
+            score = render_iou(model, camera, sil, pose, q)
     rms = float(np.sqrt(np.mean(loc.edge_residuals_px ** 2))) if loc is not None and len(em) \
         else best.rms_px
     return InitResult(pose, np.asarray(q, float), float(score), rms, len(em), 0,

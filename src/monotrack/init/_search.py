@@ -4,6 +4,14 @@ A hypothesis is a root rotation, DOF values and a translation. The coarse stages
 thousands of them, so a part's projection is approximated by the filled convex hull of its
 projected 3D convex-hull vertices (exact for convex parts, a slight over-fill for the lofted
 leg), drawn at a reduced resolution with ``cv2.fillConvexPoly``.
+
+The silhouette polish needs the opposite: an IoU that varies smoothly with the pose, without
+the pixel quantisation of a rasterised mask. :func:`convex_coverage` gives each pixel near the
+silhouette's boundary (:class:`BoundaryBand`) the fraction of it a convex polygon covers,
+approximated by ``clip(0.5 + d, 0, 1)`` with ``d`` the signed distance (pixels, positive
+inside) of the pixel centre to the polygon's boundary: exact for an axis-aligned straight edge,
+unbiased (a pixel centre on the edge counts one half) and continuous in the vertices.
+:func:`soft_iou` compares it with the binary silhouette.
 """
 
 from __future__ import annotations
@@ -16,8 +24,8 @@ import numpy as np
 from monotrack.camera import Camera
 from monotrack.model import ArticulatedModel
 
-__all__ = ["HullModel", "Hypothesis", "dof_grid", "fibonacci_directions", "rotation_to_z",
-           "rot_z", "mask_moments"]
+__all__ = ["BoundaryBand", "HullModel", "Hypothesis", "convex_coverage", "dof_grid",
+           "fibonacci_directions", "rotation_to_z", "rot_z", "mask_moments", "soft_iou"]
 
 
 @dataclass
@@ -129,10 +137,25 @@ class HullModel:
         Down-sampling factor of the masks.
     max_points : int
         Hull vertices kept per part (farthest-point sampling).
+    convex_tolerance : float
+        A part counts as convex (``convex``) when its volume is at least ``1 − tolerance``
+        of its convex hull's (and its mesh is watertight): then its projected hull polygon is
+        its exact silhouette.
+
+    Attributes
+    ----------
+    points : ndarray, shape (n, 3)
+        The kept hull vertices, rest model frame (each part's own coordinates), metres.
+    part : ndarray, shape (n,), int
+        The part of each point.
+    convex : ndarray, shape (n_parts,), bool
+        Which parts are convex (see ``convex_tolerance``).
+    center_model : ndarray, shape (3,)
+        Mean of all mesh vertices, rest model frame, metres.
     """
 
     def __init__(self, model: ArticulatedModel, camera: Camera, scale: int = 4,
-                 max_points: int = 64):
+                 max_points: int = 64, convex_tolerance: float = 0.01):
         self.model = model
         self.camera = camera
         self.scale = int(scale)
@@ -148,6 +171,8 @@ class HullModel:
                 V = _farthest_points(V, max_points)
             pts.append(V)
             part.append(np.full(len(V), i))
+        self.convex = np.array([_is_convex(model.parts[n].mesh, convex_tolerance)
+                                for n in model.part_names])
         self.points = np.concatenate(pts)
         self.part = np.concatenate(part)
         self.splits = np.cumsum([len(p) for p in pts])[:-1]
@@ -211,6 +236,101 @@ class HullModel:
     def mask(self, cam_T_model: np.ndarray, dofs: np.ndarray) -> np.ndarray | None:
         polys = self.polygons(self.points_cam(cam_T_model, dofs))
         return None if polys is None else self.raster(polys)
+
+
+def _is_convex(mesh, tolerance: float) -> bool:
+    try:
+        if not mesh.is_watertight:
+            return False
+        hull = float(mesh.convex_hull.volume)
+        return hull > 0 and abs(float(mesh.volume)) >= (1.0 - tolerance) * hull
+    except Exception:  # a degenerate mesh: no convexity claimed
+        return False
+
+
+class BoundaryBand:
+    """The pixels of a mask within ``half_px`` of its boundary, for :func:`soft_iou`.
+
+    Pixels farther inside count as covered and those farther outside as empty, whatever the
+    pose: the band must hold the model's boundary (true after the limb localisation, a few
+    pixels off at most), which keeps an evaluation to a few thousand pixels.
+
+    Parameters
+    ----------
+    mask : ndarray, shape (H, W), bool
+    half_px : int
+        Half-width of the band, pixels.
+
+    Attributes
+    ----------
+    points : ndarray, shape (n, 2)
+        Pixel centres (u, v) of the band, pixels.
+    inside : ndarray, shape (n,)
+        1.0 where the mask is set, else 0.0.
+    n_interior : int
+        Mask pixels inside the band's inner edge.
+    """
+
+    def __init__(self, mask: np.ndarray, half_px: int = 3):
+        m = np.asarray(mask).astype(np.uint8)
+        k = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * int(half_px) + 1,) * 2)
+        band = (cv2.dilate(m, k) > 0) & ~(cv2.erode(m, k, borderType=cv2.BORDER_REPLICATE) > 0)
+        self.n_interior = int(np.count_nonzero(m.astype(bool) & ~band))
+        v, u = np.nonzero(band)
+        self.points = np.stack([u, v], axis=1).astype(float)
+        self.inside = m[v, u].astype(float)
+
+
+def convex_coverage(polygons: list[np.ndarray], points: np.ndarray) -> np.ndarray:
+    """Fraction of each pixel covered by the union of convex polygons, approximately.
+
+    ``clip(0.5 + d, 0, 1)`` with ``d`` the signed distance of the pixel centre to the polygon
+    (pixels, positive inside; the least distance to an edge line, which is exact inside and
+    near the edges), the maximum over the polygons. Exact for an axis-aligned edge, unbiased
+    along any straight edge; outside a corner the edge lines are nearer than the corner, so a
+    convex corner over-counts by at most 1/4 pixel.
+
+    Parameters
+    ----------
+    polygons : list of ndarray, shape (m, 1, 2) or (m, 2)
+        Convex polygons (either orientation), pixels.
+    points : ndarray, shape (n, 2)
+        Pixel centres (u, v), pixels.
+
+    Returns
+    -------
+    ndarray, shape (n,), in [0, 1]
+    """
+    p = np.asarray(points, float)
+    c = np.zeros(len(p))
+    for poly in polygons:
+        P = np.asarray(poly, float).reshape(-1, 2)
+        if len(P) < 3:
+            continue
+        Q = np.roll(P, -1, axis=0)
+        area2 = float(np.sum(P[:, 0] * Q[:, 1] - Q[:, 0] * P[:, 1]))
+        if abs(area2) < 1e-9:
+            continue
+        lo, hi = P.min(axis=0) - 0.5, P.max(axis=0) + 0.5      # coverage 0 outside
+        near = np.flatnonzero((p[:, 0] > lo[0]) & (p[:, 0] < hi[0]) & (p[:, 1] > lo[1])
+                              & (p[:, 1] < hi[1]))
+        if not len(near):
+            continue
+        E = Q - P
+        n = np.stack([-E[:, 1], E[:, 0]], axis=1) * np.sign(area2)   # inward normals
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+        d = n @ p[near].T                                        # (edges, points)
+        d -= np.sum(P * n, axis=1)[:, None]
+        cov = np.clip(0.5 + d.min(axis=0), 0.0, 1.0)
+        c[near] = np.maximum(c[near], cov)
+    return c
+
+
+def soft_iou(coverage: np.ndarray, band: BoundaryBand) -> float:
+    """IoU of a fractional coverage of the band's pixels with the mask (interior counted in)."""
+    inter = band.n_interior + float(np.minimum(coverage, band.inside).sum())
+    union = band.n_interior + float(np.maximum(coverage, band.inside).sum())
+    return inter / union if union > 0 else 0.0
 
 
 def _farthest_points(V: np.ndarray, n: int) -> np.ndarray:
