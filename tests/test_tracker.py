@@ -9,10 +9,11 @@ import pytest
 
 from monotrack import load_camera, load_model
 from monotrack.cli import main
+from monotrack.errors import InputError
 from monotrack.evaluate import evaluate_poses
 from monotrack.io import read_init, read_pose_csv
 from monotrack.synth import SynthConfig, write_sequence
-from monotrack.track import Tracker, TrackerConfig, load_matches, track_video
+from monotrack.track import Tracker, TrackerConfig, load_matches, smooth_tracked, track_video
 
 #: Accuracy bounds on a 40-frame clip (the README quotes the 600-frame figures).
 BOUNDS = {"knee_flexion_deg": 1.0, "translation_xy_mm": 5.0, "translation_z_mm": 20.0,
@@ -120,7 +121,7 @@ def test_demo_runs_on_a_short_sequence(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path), "--frames", "30", "--quiet"]) == 0
     text = capsys.readouterr().out
     assert "frames: 30 tracked of 30" in text and "pedalling plane" in text
-    assert "batch smoothing of the same factors" in text
+    assert "batch smoothing of the same matches" in text
     for f in ("report.md", "report.json", "dofs.png", "attitudes.png", "overlay_frames.png",
               "track/overlay.mp4", "energy_smoothed/energies.png",
               "track/smooth_batch/poses.csv"):
@@ -133,25 +134,61 @@ def test_smooth_from_stored_matches(clip, tmp_path, capsys):
                  "--camera", str(clip / "camera.json"), "--init", str(clip / "init.json"),
                  "--out", str(out), "--quiet"]) == 0
     filt = _evaluate(out, clip)
+    fcov = np.load(out / "covariance.npy")
     for mode in ("batch", "fixed-lag"):
+        # default: the texture points are landmark variables
         assert main(["smooth", str(out), "--model", str(clip / "model"), "--mode", mode,
                      "--quiet"]) == 0
         sm = out / f"smooth_{mode}"
         ev = _evaluate(sm, clip)
         assert ev["frames_tracked"] == 40
-        # smoothing uses frames after k too: it must not be worse than filtering
-        for name in ("knee_flexion", "knee_varus_valgus"):
-            assert ev["dofs"][name]["rmse_deg"] <= 1.05 * filt["dofs"][name]["rmse_deg"]
+        # re-estimating where the points sit on the body removes the filter's offsets carried
+        # by them: knee flexion clearly better (measured 0.54x on this clip, 0.58-0.73x on the
+        # 600-frame seeds 0-2, benchmarks/smoothing.py), and the covariances calibrated (the
+        # filter's, which take the points' coordinates as exact, give a NEES ~ 120 here)
+        assert ev["dofs"]["knee_flexion"]["rmse_deg"] <= 0.85 * filt["dofs"]["knee_flexion"]["rmse_deg"]
+        assert filt["nees"]["mean"] > 30
+        assert 3.0 <= ev["nees"]["mean"] <= 20.0, ev["nees"]
         cov = np.load(sm / "covariance.npy")
         assert cov.shape == (40, 9, 9) and np.all(np.linalg.eigvalsh(cov) > 0)
         vcov = np.load(sm / "velocity_covariance.npy")
         assert vcov.shape == (40, 9, 9)
+        # fixed points: the filter's own factors re-solved
+        fixed = tmp_path / f"fixed_{mode}"
+        assert main(["smooth", str(out), "--model", str(clip / "model"), "--mode", mode,
+                     "--no-landmarks", "--out", str(fixed), "--quiet"]) == 0
+        ev = _evaluate(fixed, clip)
+        # smoothing uses frames after k too: it must not be worse than filtering
+        for name in ("knee_flexion", "knee_varus_valgus"):
+            assert ev["dofs"][name]["rmse_deg"] <= 1.05 * filt["dofs"][name]["rmse_deg"]
         # smoothed covariances are no larger than filtered ones (more data)
-        fcov = np.load(out / "covariance.npy")
+        cov = np.load(fixed / "covariance.npy")
         assert np.all(np.trace(cov, axis1=1, axis2=2) <= np.trace(fcov, axis1=1, axis2=2) * 1.001)
     capsys.readouterr()
     assert main(["smooth", str(tmp_path), "--model", str(clip / "model")]) == 2
     assert "no track.json" in capsys.readouterr().err
+
+
+def test_smoothing_matches_without_point_identities(clip, tmp_path, capsys):
+    """Matches stored before the point ids: fixed points by default, landmarks refused."""
+    model = load_model(clip / "model")
+    camera = load_camera(clip / "camera.json")
+    init = read_init(clip / "init.json", model.dof_names)
+    out = tmp_path / "out"
+    track_video(clip / "frames", model, camera, init, out, fps=60.0, end=12, progress=False)
+    for f in sorted((out / "matches").iterdir()):
+        d = dict(np.load(f))
+        assert {"point_id", "point_born", "point_normal"} <= set(d)
+        for key in ("point_id", "point_born", "point_normal"):
+            d.pop(key)
+        np.savez(f, **d)
+    s = smooth_tracked(out, model, "batch", progress=False)
+    assert s["landmarks"] is False and s["frames"] == 12
+    with pytest.raises(InputError, match="point identities"):
+        smooth_tracked(out, model, "batch", progress=False, landmarks=True)
+    capsys.readouterr()
+    assert main(["smooth", str(out), "--model", str(clip / "model"), "--quiet"]) == 0
+    assert "fixed points" in capsys.readouterr().out
 
 
 def test_track_in_batch_mode_writes_smoothed_and_filtered(clip, tmp_path):
@@ -211,16 +248,18 @@ def test_gross_outliers_in_point_matches_are_rejected(clip, tmp_path, monkeypatc
     corrupted = []
 
     def with_outliers(self, image, kin, search_half):
-        pm, tried = original(self, image, kin, search_half)
+        pm, tried, tracks = original(self, image, kin, search_half)
         out = []
         for m in pm:
             if rng.random() < 0.2:
                 angle = rng.uniform(0, 2 * np.pi)
                 shift = rng.uniform(15.0, 40.0) * np.array([np.cos(angle), np.sin(angle)])
-                m = PointMatch(m.part, m.point_model, m.pixel + shift)
+                bad = PointMatch(m.part, m.point_model, m.pixel + shift)
+                tracks[id(bad)] = tracks[id(m)]
+                m = bad
                 corrupted.append(1)
             out.append(m)
-        return out, tried
+        return out, tried, tracks
 
     monkeypatch.setattr(Tracker, "_point_matches", with_outliers)
     model = load_model(clip / "model")

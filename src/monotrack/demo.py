@@ -5,7 +5,7 @@
 2. Track it from the operator's perturbed pose (``init.json``), writing the overlay video.
 3. Evaluate against the truth; quantify the pedalling plane (RMS distance of the ankle-centre
    trajectory to its best-fit plane, tracked beside truth).
-4. Batch smoothing of the same factors (``monotrack smooth``), evaluated too; plots: every DOF
+4. Batch smoothing of the same matches, texture points as landmarks (``monotrack smooth``), evaluated too; plots: every DOF
    against the truth over time; the paper's figures 4–5 (the computed attitudes seen from the
    camera and from a viewpoint facing the bike); overlay stills like figures 6–7; energies and
    work per crank cycle of the smoothed poses beside the truth's.
@@ -195,7 +195,8 @@ def run_demo(out: str | Path = "demo_out", frames: int = 600, overwrite: bool = 
     est = read_pose_csv(trk / "poses.csv", model.dof_names)
     cov = np.load(trk / "covariance.npy")
     ev = evaluate_poses(est, truth, [d.type for d in model.dofs], cov)
-    # the offline solution of the same factors (batch smoothing), for velocities and energies
+    # the offline solution from the same matches (batch smoothing, texture points as landmarks),
+    # for velocities and energies
     from monotrack.track import smooth_tracked
 
     smoothed = smooth_tracked(trk, model, "batch", progress=False)
@@ -252,7 +253,8 @@ def _report_md(f: dict) -> str:
              "60 rpm), seed 0, 640×480; tracked in filtering mode from the perturbed init.json.",
              "", "## Accuracy (filtering: frame k from frames <= k)", "", "```",
              format_evaluation(ev), "```", "",
-             "## The same factors solved offline (batch smoothing, `monotrack smooth`)", "",
+             "## The same matches solved offline (batch smoothing, texture points as "
+             "landmarks, `monotrack smooth`)", "",
              "```", format_evaluation(f["evaluation_smoothed"]), "```", ""]
     if "pedalling_plane" in f:
         p = f["pedalling_plane"]

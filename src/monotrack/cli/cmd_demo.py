@@ -27,7 +27,7 @@ def run(args) -> int:
                  energy=not args.no_energy)
     print("filtering (frame k from frames <= k):")
     print(format_evaluation(f["evaluation"]))
-    print("batch smoothing of the same factors:")
+    print("batch smoothing of the same matches (texture points as landmarks):")
     print(format_evaluation(f["evaluation_smoothed"]))
     if "pedalling_plane" in f:
         p = f["pedalling_plane"]

@@ -14,6 +14,9 @@ def register(sub) -> None:
     p.add_argument("--mode", choices=["fixed-lag", "batch"], default="batch")
     p.add_argument("--lag", type=int, help="fixed-lag window, frames (default 10)")
     p.add_argument("--out", help="output folder (default: TRACKED/smooth_<mode>)")
+    p.add_argument("--no-landmarks", action="store_true",
+                   help="keep the texture points' model coordinates where the filter put them "
+                        "(default: re-estimate them as landmarks on the surface, docs/motion.md)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -26,8 +29,9 @@ def run(args) -> int:
     if args.lag is not None and (args.mode != "fixed-lag" or args.lag < 1):
         raise InputError("expected a positive --lag with --mode fixed-lag", None, "--lag")
     s = smooth_tracked(args.tracked, load_model(args.model), args.mode, args.lag, args.out,
-                       progress=not args.quiet)
+                       progress=not args.quiet, landmarks=False if args.no_landmarks else None)
     print(f"smoothed {s['frames']} frames ({s['mode']}"
-          + (f", lag {s['lag']}" if s["lag"] else "") + f") in {s['seconds']:.1f} s -> "
-          f"{s['out']}/poses.csv")
+          + (f", lag {s['lag']}" if s["lag"] else "")
+          + (f", {s['n_landmarks']} landmark points" if s["landmarks"] else ", fixed points")
+          + f") in {s['seconds']:.1f} s -> {s['out']}/poses.csv")
     return 0

@@ -59,9 +59,20 @@ def pose_row(frame: int, time: float, pose, dofs, velocity, status: str, n_point
 
 
 def save_matches(path: Path, model: ArticulatedModel, points: list[PointMatch],
-                 edges: list[EdgeMatch]) -> None:
-    """One frame's matches as an ``.npz`` (part indices, model points, pixels)."""
-    np.savez(path,
+                 edges: list[EdgeMatch], point_tracks: list | None = None) -> None:
+    """One frame's matches as an ``.npz`` (part indices, model points, pixels).
+
+    With ``point_tracks`` (one ``(id, born, normal_model)`` per point match, as in
+    :attr:`FrameResult.point_tracks`) also ``point_id``, ``point_born`` and ``point_normal``: which
+    texture point each match is, the frame it was taken in and its surface normal (for the
+    landmark smoother).
+    """
+    extra = {}
+    if point_tracks is not None and len(point_tracks) == len(points):
+        extra = dict(point_id=np.array([t[0] for t in point_tracks], dtype=np.int64),
+                     point_born=np.array([t[1] for t in point_tracks], dtype=np.int64),
+                     point_normal=np.array([t[2] for t in point_tracks], float).reshape(-1, 3))
+    np.savez(path, **extra,
              point_part=np.array([model.part_index(m.part) for m in points], dtype=np.int16),
              point_model=np.array([m.point_model for m in points]).reshape(-1, 3),
              point_pixel=np.array([m.pixel for m in points]).reshape(-1, 2),
@@ -82,6 +93,24 @@ def load_matches(path: Path, model: ArticulatedModel) -> tuple[list[PointMatch],
     except (OSError, KeyError, ValueError, IndexError) as exc:
         raise InputError(f"cannot read stored matches ({exc})", path) from None
     return pts, edges
+
+
+def load_point_tracks(path: Path, n_points: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """``(point_id (n,), point_born (n,), point_normal (n, 3))`` of a matches file, or None when
+    it has none (written before they were stored, or by another tool)."""
+    try:
+        d = np.load(path)
+        if "point_id" not in d:
+            return None
+        ids, born = np.asarray(d["point_id"], np.int64), np.asarray(d["point_born"], np.int64)
+        normals = np.asarray(d["point_normal"], float)
+    except (OSError, KeyError, ValueError) as exc:
+        raise InputError(f"cannot read stored point tracks ({exc})", path) from None
+    if ids.shape != (n_points,) or born.shape != (n_points,) or normals.shape != (n_points, 3) \
+            or not np.all(np.isfinite(normals)):
+        raise InputError(f"expected {n_points} point ids, birth frames and finite normals",
+                         path, "point_id")
+    return ids, born, normals
 
 
 def _mesh_edges(model: ArticulatedModel) -> list[np.ndarray]:
@@ -329,7 +358,7 @@ def track_video(video: str | Path, model: ArticulatedModel, camera: Camera, init
                 s = r.state
                 if store_matches:
                     save_matches(matches_dir / f"{idx:05d}.npz", model, r.point_matches,
-                                 r.edge_matches)
+                                 r.edge_matches, r.point_tracks)
                 cb.write(np.ascontiguousarray(s.covariance[:d, :d]).tobytes())
                 cb.write(np.ascontiguousarray(s.covariance[d:, d:]).tobytes())
                 cb.flush()
@@ -405,12 +434,15 @@ def _write_results(out: Path, model: ArticulatedModel, res, fps: float, rows: di
 
 def smooth_tracked(tracked: str | Path, model: ArticulatedModel, mode: str = "batch",
                    lag: int | None = None, out: str | Path | None = None,
-                   progress: bool = True) -> dict:
+                   progress: bool = True, landmarks: bool | None = None) -> dict:
     """Re-solve a tracked sequence offline from its stored matches (no re-matching).
 
-    The same factors as the tracking run (the operator prior on the first frame, the frames'
-    interpretation-plane factors, the constant-velocity motion factors) are solved by the
-    fixed-lag smoother or as one batch over the sequence.
+    The same measurements as the tracking run (the operator prior on the first frame, the
+    frames' point and limb matches, the constant-velocity motion factors) are solved by the
+    fixed-lag smoother or as one batch over the sequence. By default the texture points are
+    landmark variables (their place on the surface re-estimated with the poses,
+    :mod:`monotrack.track._landmarks`); ``landmarks=False`` keeps their model coordinates fixed
+    where the filter put them (the filter's factors, re-solved).
 
     Parameters
     ----------
@@ -424,11 +456,14 @@ def smooth_tracked(tracked: str | Path, model: ArticulatedModel, mode: str = "ba
     out : str or Path, optional
         Where to write ``poses.csv``, ``covariance.npy``, ``velocity_covariance.npy``; default
         ``tracked/smooth_<mode>/``.
+    landmarks : bool, optional
+        Texture points as landmark variables. Default: when the matches hold the points'
+        identities (``point_id``: tracked by monotrack >= 0.2); True without them is an error.
 
     Returns
     -------
     dict
-        Frames, seconds, the folder written.
+        Frames, seconds, the folder written, whether landmarks were used (and how many).
     """
     from monotrack.camera import Camera
     from monotrack.io import read_pose_csv
@@ -466,31 +501,85 @@ def smooth_tracked(tracked: str | Path, model: ArticulatedModel, mode: str = "ba
     init = meta["init"]
     prior = tracker._operator_prior(pose3_from_rvec_tvec(init["rvec"], init["tvec"]),
                                     np.asarray(init["dofs"], float))
-    est = SequenceEstimator(model.n_dofs, 1.0 / fps, tracker._accel, mode=mode, lag=lag,
-                            prior=prior)
     status = filt.extra.get("status")
     rows = {}
+    stored = []
+    for i, f in enumerate(filt.frame):
+        f = int(f)
+        path = matches_dir / f"{f:05d}.npz"
+        pts, edges = load_matches(path, model)
+        stored.append((f, pts, edges, load_point_tracks(path, len(pts))))
+        st = str(status[i]) if status is not None else "tracked"
+        rows[f] = (st, len(pts), len(edges),
+                   float(filt.extra["rms_px"][i]) if "rms_px" in filt.extra else float("nan"))
+    have_tracks = all(t is not None for _, pts, _, t in stored if pts)
+    if landmarks is None:
+        landmarks = have_tracks
+    elif landmarks and not have_tracks:
+        raise InputError("the stored matches have no point identities (point_id): track again "
+                         "with this version, or smooth without landmarks", matches_dir,
+                         "point_id")
     bar = _Progress(len(filt), progress)
     t0 = _time.perf_counter()
+    info = {}
     try:
-        for i, f in enumerate(filt.frame):
-            f = int(f)
-            pts, edges = load_matches(matches_dir / f"{f:05d}.npz", model)
-            pose = filt.pose(i)
-            factors = (frame_factors(model, camera, pts, edges, X(f), Q(f), config.sigma_px,
-                                     cam_T_model=pose, dofs=filt.dofs[i])
-                       if len(pts) + len(edges) else [])
-            est.add_frame(f, factors, initial_guess=(pose, filt.dofs[i]))
-            st = str(status[i]) if status is not None else "tracked"
-            rows[f] = (st, len(pts), len(edges),
-                       float(filt.extra["rms_px"][i]) if "rms_px" in filt.extra else float("nan"))
-            bar.update()
-        est.finalize()
+        if landmarks:
+            res, info = _smooth_landmarks(model, camera, config, fps, filt, stored, prior,
+                                          tracker._accel, mode, lag, bar.update)
+        else:
+            est = SequenceEstimator(model.n_dofs, 1.0 / fps, tracker._accel, mode=mode, lag=lag,
+                                    prior=prior)
+            for i, (f, pts, edges, _) in enumerate(stored):
+                pose = filt.pose(i)
+                factors = (frame_factors(model, camera, pts, edges, X(f), Q(f), config.sigma_px,
+                                         cam_T_model=pose, dofs=filt.dofs[i])
+                           if len(pts) + len(edges) else [])
+                est.add_frame(f, factors, initial_guess=(pose, filt.dofs[i]))
+                bar.update()
+            est.finalize()
+            res = est.results()
     finally:
         bar.close()
-    res = est.results()
     dest = Path(out) if out is not None else tracked / f"smooth_{mode}"
     dest.mkdir(parents=True, exist_ok=True)
     _write_results(dest, model, res, fps, rows)
     return {"frames": len(res.frames), "seconds": _time.perf_counter() - t0, "out": str(dest),
-            "mode": mode, "lag": lag}
+            "mode": mode, "lag": lag, "landmarks": bool(landmarks), **info}
+
+
+def _smooth_landmarks(model, camera, config, fps, filt, stored, prior, accel, mode, lag,
+                      progress):
+    """:func:`smooth_tracked` with landmark texture points (see monotrack.track._landmarks)."""
+    from monotrack.track._estimator import FrameState
+    from monotrack.track._landmarks import _Frame, smooth_with_landmarks
+
+    k = model.n_dofs
+    vcols = [c for c in filt.extra if c.startswith("v_")]
+    index = {int(f): i for i, f in enumerate(filt.frame)}
+    lms: dict = {}
+    frames = []
+    for i, (f, pts, edges, tracks) in enumerate(stored):
+        vel = (np.array([filt.extra[c][i] for c in vcols], float) if len(vcols) == 6 + k
+               else np.zeros(6 + k))
+        ids = np.zeros(0, np.int64) if tracks is None else tracks[0]
+        for m, j, born, normal in zip(pts, ids, *(tracks[1:] if tracks else ((), ()))):
+            j = int(j)
+            if j not in lms:
+                lms[j] = [model.part_index(m.part), np.asarray(m.point_model, float),
+                          np.asarray(normal, float), int(born), None]
+        frames.append(_Frame(f, FrameState(filt.pose(i), np.asarray(filt.dofs[i], float),
+                                           np.nan_to_num(vel), None), pts, ids, edges))
+    # the pixel each point was born at: its projection at the estimate of that frame (the
+    # centre of the template its later matches are measured against)
+    for j, lm in lms.items():
+        i = index.get(lm[3])
+        if i is None:
+            continue
+        kin = model.kinematics(filt.pose(i), filt.dofs[i])
+        P_c = model.points_cam(kin, np.array([lm[0]]), lm[1][None])
+        pix, ok = camera.project(P_c)
+        if bool(ok[0]) and np.all(np.isfinite(pix[0])):
+            lm[4] = pix[0]
+    return smooth_with_landmarks(model, camera, frames, prior, 1.0 / fps, accel,
+                                 config.sigma_px, {j: tuple(v) for j, v in lms.items()},
+                                 mode=mode, lag=lag, progress=progress)

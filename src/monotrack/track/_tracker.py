@@ -242,6 +242,9 @@ class FrameResult:
     point_matches: list = field(default_factory=list, repr=False)
     edge_matches: list = field(default_factory=list, repr=False)
     seconds: float = 0.0
+    #: per point match: (point id, frame it was taken in, rest-frame surface normal (3,)), the
+    #: identity the landmark smoother needs (:mod:`monotrack.track._landmarks`)
+    point_tracks: list = field(default_factory=list, repr=False)
 
 
 class Tracker:
@@ -374,11 +377,14 @@ class Tracker:
         return ok
 
     def _point_matches(self, image: np.ndarray, kin, search_half: int
-                       ) -> tuple[list[PointMatch], int]:
+                       ) -> tuple[list[PointMatch], int, dict]:
+        """Matches of the visible points, the number tried, and each match's track identity
+        keyed by ``id(match)``."""
         c = self.config
         pts: list[TrackedSurfacePoint] = self.points.data if self.points else []
         if not pts:
-            return [], 0
+            return [], 0, {}
+        pids = self.points.ids
         P_c, pix, visible, G = self._project_points(kin, pts)
         part = np.array([p.part for p in pts], dtype=int)
         if self._last_rendering is not None:
@@ -391,7 +397,7 @@ class Tracker:
             visible &= self._visible_in(self._last_rendering, P0, pix0, part)
         idx = np.flatnonzero(visible)
         if idx.size == 0:
-            return [], 0
+            return [], 0, {}
         A = local_affine(np.array([pts[i].point_model for i in idx]),
                          np.array([pts[i].normal_model for i in idx]),
                          np.array([pts[i].ref_cam_T_part for i in idx]), G[idx],
@@ -399,16 +405,20 @@ class Tracker:
         good = np.all(np.isfinite(A.reshape(len(idx), -1)), axis=1)
         idx, A = idx[good], A[good]
         if idx.size == 0:
-            return [], 0
+            return [], 0, {}
         halves = np.array([pts[i].patch.shape[0] // 2 for i in idx])
-        out = []
+        out, tracks = [], {}
         for h in np.unique(halves):  # one batched search per patch size
             sel = np.flatnonzero(halves == h)
             res = match_points(image, np.stack([pts[idx[j]].patch for j in sel]),
                                pix[idx[sel]], A[sel], search_half, min_score=c.min_score)
-            out += [PointMatch(self.model.part_names[pts[idx[j]].part], pts[idx[j]].point_model,
-                               res.pixels[m]) for m, j in enumerate(sel) if res.ok[m]]
-        return out, int(idx.size)
+            for m, j in enumerate(sel):
+                if res.ok[m]:
+                    p = pts[idx[j]]
+                    match = PointMatch(self.model.part_names[p.part], p.point_model, res.pixels[m])
+                    out.append(match)
+                    tracks[id(match)] = (pids[idx[j]], p.born, p.normal_model)
+        return out, int(idx.size), tracks
 
     # ------------------------------------------------------------------------ point upkeep
     def _new_points_at(self, image: np.ndarray, rendering, pixels: np.ndarray, frame: int,
@@ -705,7 +715,7 @@ class Tracker:
         depth = self._last_rendering.depth if self._last_rendering is not None else None
         # wide search while the velocity is not known yet, or after an unmeasured frame
         early = frame - self._first_frame <= 1 or self._last_good < frame - 1
-        pm, n_pt_tried = self._point_matches(
+        pm, n_pt_tried, tracks = self._point_matches(
             image, kin, c.start_search_half if early else c.search_half)
         em, n_limb_tried = self._limb_matches(image, kin, depth, 2.0 if early else 1.0)
         n_found = len(pm) + len(em)
@@ -751,7 +761,8 @@ class Tracker:
         else:
             self.points.frame = frame  # keep the renewal schedule's clock
         return FrameResult(frame, state, status, len(pm), len(em), n_pt_tried, n_limb_tried,
-                           self._rms_px(state, pm, em), pm, em, _time.perf_counter() - t0)
+                           self._rms_px(state, pm, em), pm, em, _time.perf_counter() - t0,
+                           [tracks[id(m)] for m in pm])
 
     def _reinitialize(self, frame: int, image: np.ndarray, t0: float) -> FrameResult | None:
         """Re-register near the last good pose after a loss; None when it does not hold.
