@@ -151,14 +151,13 @@ def test_block_tridiagonal_marginals_equal_the_dense_inverse():
         assert np.abs(G[i] - ref).max() <= TOL["solve_same_rel"] * np.abs(ref).max()
 
 
-def test_frame_covariances_equal_gtsam_marginals(leg):
-    """Twin: the banded Schur-complement covariances vs gtsam.Marginals on a small sequence."""
-    from monotrack.solve.motion import V, X as Xk, Q as Qk, motion_factor
-    from monotrack.track._landmarks import frame_covariances
-    from monotrack.track._estimator import _joint_covariance
+def small_sequence(leg, seed=5, n_frames=8):
+    """A landmark smoothing graph: 8 frames, 10 landmarks each seen by a few frames, limbs,
+    motion factors, priors; values perturbed from the truth."""
+    from monotrack.solve.motion import Q as Qk, V, X as Xk, motion_factor
 
-    rng = np.random.default_rng(5)
-    n_frames, k = 8, leg.n_dofs
+    rng = np.random.default_rng(seed)
+    k = leg.n_dofs
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     sc, pm, em, _, _ = problem(leg, CAMERA, 6, n_points=10, n_edges=4)
     lm_ids = list(range(len(pm)))
@@ -170,7 +169,7 @@ def test_frame_covariances_equal_gtsam_marginals(leg):
         values.insert(V(f), rng.normal(0, 0.1, 6 + k))
         if f:
             graph.add(motion_factor(f - 1, f, k, 1 / 60, np.full(6 + k, 1.0)))
-        # each frame sees a sliding subset of the landmarks (they couple 3 frames)
+        # each frame sees a sliding subset of the landmarks (coupling frames 4 apart too)
         sel = [o for o in lm_ids if o % 4 in (f % 4, (f + 1) % 4)]
         err = LandmarkFrameError(leg, CAMERA, np.array([leg.part_index(pm[o].part) for o in sel]),
                                  sc.points_model[sel], tangent_bases(rng.normal(size=(len(sel), 3))),
@@ -182,8 +181,41 @@ def test_frame_covariances_equal_gtsam_marginals(leg):
     graph.add(gtsam.PriorFactorPose3(Xk(0), sc.cam_T_model, gtsam.noiseModel.Isotropic.Sigma(6, 0.05)))
     graph.add(gtsam.PriorFactorVector(V(0), np.zeros(6 + k), gtsam.noiseModel.Isotropic.Sigma(6 + k, 1.0)))
     graph.add(gtsam.PriorFactorVector(Qk(0), sc.dofs, gtsam.noiseModel.Isotropic.Sigma(k, 0.1)))
-    covs = frame_covariances(graph, values, list(range(n_frames)), k, [L(j) for j in lm_ids])
+    return graph, values, list(range(n_frames)), k, [L(j) for j in lm_ids]
+
+
+def test_frame_covariances_equal_gtsam_marginals(leg):
+    """Twin: the banded Schur-complement covariances vs gtsam.Marginals on a small sequence."""
+    from monotrack.solve.motion import Q as Qk, V, X as Xk
+    from monotrack.track._estimator import _joint_covariance
+    from monotrack.track._landmarks import frame_covariances
+
+    graph, values, frames, k, lm_keys = small_sequence(leg)
+    covs = frame_covariances(graph, values, frames, k, lm_keys)
     marg = gtsam.Marginals(graph, values)
-    for f in range(n_frames):
+    for f in frames:
         ref = _joint_covariance(marg, [Xk(f), Qk(f), V(f)], [6, k, 6 + k])
         assert np.abs(covs[f] - ref).max() <= 1e-8 * np.abs(ref).max()
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_schur_levenberg_marquardt_reaches_gtsams_optimum(leg, seed):
+    """Twin: our Schur-complement LM and gtsam.LevenbergMarquardtOptimizer, same start."""
+    from monotrack.solve.motion import Q as Qk, X as Xk
+    from monotrack.track._landmarks import frame_covariances, schur_levenberg_marquardt
+
+    graph, values, frames, k, lm_keys = small_sequence(leg, seed)
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(1e-10)
+    params.setAbsoluteErrorTol(1e-12)
+    params.setMaxIterations(100)
+    ref = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+    ours, info = schur_levenberg_marquardt(graph, values, frames, k, lm_keys, rtol=1e-10,
+                                           atol=1e-12, max_iterations=100)
+    assert info["error_start"] > 2 * info["error_end"]  # it did move
+    assert abs(graph.error(ours) - graph.error(ref)) <= 1e-8 * graph.error(ref)
+    sd = np.sqrt(np.array([np.diag(c) for c in frame_covariances(graph, ref, frames, k, lm_keys)]))
+    for f in frames:
+        e = np.concatenate([ref.atPose3(Xk(f)).localCoordinates(ours.atPose3(Xk(f))),
+                            ours.atVector(Qk(f)) - ref.atVector(Qk(f))])
+        assert np.all(np.abs(e) <= 1e-4 * sd[f, :9])

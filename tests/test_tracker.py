@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -323,3 +324,30 @@ def test_truncated_video_tracks_the_decodable_frames_and_says_so(clip, tmp_path,
     rows = len((out / "poses.csv").read_text().splitlines()) - 1
     assert 5 < rows < 40
     assert "truncated" in (out / "tracking.log").read_text()
+
+
+@pytest.mark.parametrize("mode", ["batch", "fixed-lag"])
+def test_landmark_smoothing_bridges_frames_without_matches(clip, tmp_path, mode):
+    """Frames whose matches were all lost stay solvable through the motion factors."""
+    model = load_model(clip / "model")
+    camera = load_camera(clip / "camera.json")
+    init = read_init(clip / "init.json", model.dof_names)
+    out = tmp_path / "out"
+    track_video(clip / "frames", model, camera, init, out, fps=60.0, end=20, progress=False)
+    gap = (9, 10, 11)
+    for f in gap:  # empty the frame's matches (as a frame that lost them all)
+        path = out / "matches" / f"{f:05d}.npz"
+        d = dict(np.load(path))
+        np.savez(path, **{k: v[:0] for k, v in d.items()})
+    s = smooth_tracked(out, model, mode, progress=False)
+    assert s["landmarks"] is True and s["frames"] == 20
+    sm = read_pose_csv(Path(s["out"]) / "poses.csv", model.dof_names)
+    cov = np.load(Path(s["out"]) / "covariance.npy")
+    assert np.all(np.isfinite(sm.dofs)) and np.all(np.linalg.eigvalsh(cov) > 0)
+    # the gap is bridged: its frames are the least certain, and still near the truth
+    tr = np.trace(cov, axis1=1, axis2=2)
+    assert tr[list(gap)].min() > np.delete(tr, list(gap)).max()
+    truth = read_pose_csv(clip / "truth.csv", model.dof_names)
+    flex = model.dof_names.index("knee_flexion")
+    err = np.degrees(np.abs(sm.dofs[list(gap), flex] - truth.dofs[list(gap), flex]))
+    assert err.max() < BOUNDS["knee_flexion_deg"]

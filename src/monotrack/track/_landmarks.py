@@ -233,10 +233,8 @@ def frame_covariances(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
         return _frame_covariances(graph, values, frames, n_dofs, landmark_keys)
 
 
-def _frame_covariances(graph, values, frames, n_dofs, landmark_keys) -> np.ndarray:
-    from scipy import sparse
-
-    k = n_dofs
+def _columns(frames: list[int], k: int, landmark_keys: list[int]) -> tuple[dict, int, int]:
+    """Column (offset, dim) of every key: frame states in time order, then the landmarks."""
     d = 12 + 2 * k
     col: dict[int, tuple[int, int]] = {}
     for i, f in enumerate(frames):
@@ -247,32 +245,60 @@ def _frame_covariances(graph, values, frames, n_dofs, landmark_keys) -> np.ndarr
     n_state = len(frames) * d
     for j, key in enumerate(landmark_keys):
         col[key] = (n_state + 2 * j, 2)
-    n = n_state + 2 * len(landmark_keys)
+    return col, n_state, n_state + 2 * len(landmark_keys)
+
+
+def _normal_equations(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, col: dict,
+                      n: int):
+    """Gauss-Newton information ``Λ = JᵀJ`` (sparse, (n, n)) and ``η = Jᵀb`` of the whitened
+    linearisation (``b = -e``: the step solves ``Λ δ = η``)."""
+    from scipy import sparse
+
     rows, cols, vals = [], [], []
+    eta = np.zeros(n)
     for i in range(graph.size()):
         if not graph.exists(i):
             continue
         lin = graph.at(i).linearize(values)
-        H = lin.information()
+        A, b = lin.jacobian()
         idx = np.concatenate([np.arange(col[key][0], col[key][0] + col[key][1])
                               for key in lin.keys()])
+        live = np.flatnonzero(np.any(A != 0.0, axis=0))  # landmark blocks are zero off their rows
+        A, idx = A[:, live], idx[live]
+        np.add.at(eta, idx, A.T @ b)
+        H = A.T @ A
         rr, cc = np.meshgrid(idx, idx, indexing="ij")
         rows.append(rr.ravel())
         cols.append(cc.ravel())
         vals.append(H.ravel())
     Lam = sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                             shape=(n, n))
+    return Lam, eta
+
+
+def _landmark_blocks(Lam, n_state: int, m: int) -> np.ndarray:
+    """The landmarks' 2x2 diagonal blocks of ``Λ``, shape (m, 2, 2)."""
+    D = Lam[n_state:, n_state:].tocsr()
+    idx = np.arange(m) * 2
+    blocks = np.empty((m, 2, 2))
+    blocks[:, 0, 0] = D[idx, idx].A1
+    blocks[:, 0, 1] = D[idx, idx + 1].A1
+    blocks[:, 1, 0] = D[idx + 1, idx].A1
+    blocks[:, 1, 1] = D[idx + 1, idx + 1].A1
+    return blocks
+
+
+def _frame_covariances(graph, values, frames, n_dofs, landmark_keys) -> np.ndarray:
+    from scipy import sparse
+
+    k = n_dofs
+    d = 12 + 2 * k
+    col, n_state, n = _columns(frames, k, landmark_keys)
+    Lam, _ = _normal_equations(graph, values, col, n)
     Lff = Lam[:n_state, :n_state]
     if landmark_keys:
         B = Lam[:n_state, n_state:]
-        m = len(landmark_keys)
-        blocks = np.empty((m, 2, 2))
-        Dsp = Lam[n_state:, n_state:].tocsr()
-        idx = np.arange(m) * 2
-        blocks[:, 0, 0] = Dsp[idx, idx].A1
-        blocks[:, 0, 1] = Dsp[idx, idx + 1].A1
-        blocks[:, 1, 0] = Dsp[idx + 1, idx].A1
-        blocks[:, 1, 1] = Dsp[idx + 1, idx + 1].A1
+        blocks = _landmark_blocks(Lam, n_state, len(landmark_keys))
         Dinv = sparse.block_diag(list(np.linalg.inv(blocks)), format="csr")
         S = (Lff - B @ Dinv @ B.T).tocsr()
     else:
@@ -292,6 +318,96 @@ def _frame_covariances(graph, values, frames, n_dofs, landmark_keys) -> np.ndarr
         for a, f in enumerate(grp):
             out[f] = Gi[a * d:(a + 1) * d, a * d:(a + 1) * d]
     return out
+
+
+def _schur_solve(Lam, eta: np.ndarray, lam: float, n_state: int, m: int) -> np.ndarray:
+    """Solve ``(Λ + λ I) δ = η`` with the landmarks eliminated first (each owns a 2x2 block) and
+    the frames' banded Schur complement solved by LAPACK's banded Cholesky."""
+    from scipy import sparse
+    from scipy.linalg import solveh_banded
+
+    n = Lam.shape[0]
+    H = (Lam + lam * sparse.identity(n, format="csr")).tocsr()
+    Hff = H[:n_state, :n_state]
+    if m:
+        B = H[:n_state, n_state:]
+        Dinv = sparse.block_diag(list(np.linalg.inv(_landmark_blocks(H, n_state, m))),
+                                 format="csr")
+        BD = B @ Dinv
+        S = (Hff - BD @ B.T).tocoo()
+        rhs = eta[:n_state] - BD @ eta[n_state:]
+    else:
+        S = Hff.tocoo()
+        rhs = eta[:n_state]
+    up = S.col >= S.row
+    r, c, v = S.row[up], S.col[up], S.data[up]
+    u = int((c - r).max()) if len(r) else 0
+    ab = np.zeros((u + 1, n_state))
+    np.add.at(ab, (u + r - c, c), v)
+    d_f = solveh_banded(ab, rhs, check_finite=False)
+    if not m:
+        return d_f
+    d_l = Dinv @ (eta[n_state:] - B.T @ d_f)
+    return np.concatenate([d_f, d_l])
+
+
+def schur_levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
+                              frames: list[int], n_dofs: int, landmark_keys: list[int],
+                              max_iterations: int = 50, rtol: float = 1e-6,
+                              atol: float = 1e-9) -> tuple[gtsam.Values, dict]:
+    """Levenberg-Marquardt on a landmark smoothing graph, with a Schur-complement linear solver.
+
+    The GTSAM factors are linearised by GTSAM (``factor.linearize``) and the step retracted by
+    ``Values.retract``; only the linear solve is ours: the landmarks are eliminated in closed form
+    (2x2 blocks) and the frames' banded Schur complement is solved directly — GTSAM's own
+    elimination of this graph (COLAMD, multifrontal) takes ≈ 6 s per iteration for 600 frames.
+    Damping ``λ I`` (GTSAM's default), Nielsen's update of λ; stops when the error decreases by
+    less than ``max(atol, rtol · error)`` (GTSAM's relative / absolute tolerances). Tested against
+    ``gtsam.LevenbergMarquardtOptimizer`` (same optimum).
+
+    Returns
+    -------
+    gtsam.Values, dict
+        The solution; ``iterations``, ``error_start``, ``error_end``.
+    """
+    from threadpoolctl import threadpool_limits
+
+    col, n_state, n = _columns(frames, n_dofs, landmark_keys)
+    keys = sorted(col)
+    err0 = err = graph.error(values)
+    lam, nu = None, 2.0
+    it = 0
+    with threadpool_limits(limits=1, user_api="blas"):  # same bytes in every process
+        while it < max_iterations:
+            Lam, eta = _normal_equations(graph, values, col, n)
+            if lam is None:
+                lam = 1e-5
+            accepted = False
+            while lam < 1e10:
+                delta = _schur_solve(Lam, eta, lam, n_state, (n - n_state) // 2)
+                vv = gtsam.VectorValues()
+                for key in keys:
+                    off, dim = col[key]
+                    vv.insert(key, delta[off:off + dim])
+                new = values.retract(vv)
+                new_err = graph.error(new)
+                predicted = 0.5 * float(delta @ (lam * delta + eta))
+                rho = (err - new_err) / predicted if predicted > 0 else -1.0
+                if rho > 0:
+                    lam *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+                    nu = 2.0
+                    accepted = True
+                    break
+                lam *= nu
+                nu *= 2.0
+            it += 1
+            if not accepted:
+                break
+            decrease = err - new_err
+            values, err = new, new_err
+            if decrease <= max(atol, rtol * err):
+                break
+    return values, {"iterations": it, "error_start": float(err0), "error_end": float(err)}
 
 
 def landmark_frame_factor(error: LandmarkFrameError, frame: int, landmark_ids) -> gtsam.CustomFactor:
@@ -314,7 +430,7 @@ def smooth_with_landmarks(model: ArticulatedModel, camera: Camera, frames: list[
                           prior: FrameState, dt: float, accel_sigma: np.ndarray,
                           sigma_px: float, landmarks: dict, mode: str = "batch",
                           lag: int | None = None, progress=None,
-                          ordering_type: str | None = None) -> tuple[SequenceResult, dict]:
+                          solver: str = "schur") -> tuple[SequenceResult, dict]:
     """Batch or fixed-lag smoothing of a tracked sequence with landmark texture points.
 
     Parameters
@@ -335,6 +451,8 @@ def smooth_with_landmarks(model: ArticulatedModel, camera: Camera, frames: list[
         Fixed-lag window, frames.
     progress : callable, optional
         Called once per frame added.
+    solver : {"schur", "gtsam"}
+        Batch solver: :func:`schur_levenberg_marquardt` (default) or GTSAM's LM.
 
     Returns
     -------
@@ -409,14 +527,19 @@ def smooth_with_landmarks(model: ArticulatedModel, camera: Camera, frames: list[
             graph.push_back(g)
             if progress:
                 progress()
-        # COLAMD (GTSAM's default) on the whole graph: an explicit ordering (landmarks first,
-        # then the frames in time order) was 15x slower, measured
-        if ordering_type is not None:
-            params.setOrderingType(ordering_type)
-        opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
-        result = opt.optimize()
-        stats.update(iterations=int(opt.iterations()), error_start=float(graph.error(values)),
-                     error_end=float(graph.error(result)))
+        lm_keys = [L(j) for j in ids]
+        if solver == "schur":
+            result, info = schur_levenberg_marquardt(graph, values, [fr.frame for fr in frames],
+                                                     k, lm_keys)
+            stats.update(info)
+        elif solver == "gtsam":
+            # COLAMD (GTSAM's default); an explicit landmarks-first ordering was 15x slower
+            opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+            result = opt.optimize()
+            stats.update(iterations=int(opt.iterations()), error_start=float(graph.error(values)),
+                         error_end=float(graph.error(result)))
+        else:
+            raise InputError(f"expected schur or gtsam, got {solver!r}", field="solver")
         covs = frame_covariances(graph, result, [fr.frame for fr in frames], k,
                                  [L(j) for j in ids])
         for fr, cov in zip(frames, covs):
