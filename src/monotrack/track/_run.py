@@ -497,10 +497,11 @@ def smooth_tracked(tracked: str | Path, model: ArticulatedModel, mode: str = "ba
                                     else "poses_filter.csv"), model.dof_names)
     if mode == "fixed-lag" and lag is None:
         lag = 10
-    tracker = Tracker(model, camera, fps, config)
+    config.validate()
     init = meta["init"]
-    prior = tracker._operator_prior(pose3_from_rvec_tvec(init["rvec"], init["tvec"]),
-                                    np.asarray(init["dofs"], float))
+    prior = config.operator_prior(pose3_from_rvec_tvec(init["rvec"], init["tvec"]),
+                                  np.asarray(init["dofs"], float))
+    accel = config.accel_sigmas(model.n_dofs)
     status = filt.extra.get("status")
     rows = {}
     stored = []
@@ -525,9 +526,9 @@ def smooth_tracked(tracked: str | Path, model: ArticulatedModel, mode: str = "ba
     try:
         if landmarks:
             res, info = _smooth_landmarks(model, camera, config, fps, filt, stored, prior,
-                                          tracker._accel, mode, lag, bar.update)
+                                          accel, mode, lag, bar.update)
         else:
-            est = SequenceEstimator(model.n_dofs, 1.0 / fps, tracker._accel, mode=mode, lag=lag,
+            est = SequenceEstimator(model.n_dofs, 1.0 / fps, accel, mode=mode, lag=lag,
                                     prior=prior)
             for i, (f, pts, edges, _) in enumerate(stored):
                 pose = filt.pose(i)

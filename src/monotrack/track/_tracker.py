@@ -34,6 +34,7 @@ from dataclasses import asdict, dataclass, field
 import cv2
 import gtsam
 import numpy as np
+from numpy.typing import ArrayLike
 
 from monotrack.camera import Camera
 from monotrack.errors import InputError
@@ -191,6 +192,28 @@ class TrackerConfig:
                 raise InputError(f"expected three positive numbers, got {v!r}", field=name)
         return self
 
+    def accel_sigmas(self, n_dofs: int) -> np.ndarray:
+        """Per-rate white-noise acceleration sigmas, shape (6 + n_dofs,): root rotation (3),
+        root translation (3), then the DOFs (rad·s^-3/2, m·s^-3/2)."""
+        a = self.accel_sigma
+        return np.concatenate([np.full(3, a[0]), np.full(3, a[1]), np.full(n_dofs, a[2])])
+
+    def operator_prior(self, cam_T_model: gtsam.Pose3, dofs: ArrayLike,
+                       sigma: tuple[float, float, float] | None = None) -> FrameState:
+        """The operator's pose as a Gaussian on the first frame's state.
+
+        Mean ``(cam_T_model, dofs)``, zero velocity; covariance diagonal from ``init_sigma``
+        (degrees, metres, degrees per DOF; or ``sigma``) and ``init_velocity_sigma``.
+        """
+        q = np.asarray(dofs, float).reshape(-1)
+        k = len(q)
+        sig = self.init_sigma if sigma is None else sigma
+        v = self.init_velocity_sigma
+        sd = np.concatenate([np.full(3, np.radians(sig[0])), np.full(3, sig[1]),
+                             np.full(k, np.radians(sig[2])), np.full(3, v[0]), np.full(3, v[1]),
+                             np.full(k, v[2])])
+        return FrameState(cam_T_model, q, np.zeros(6 + k), np.diag(sd ** 2))
+
 
 @dataclass
 class TrackedSurfacePoint:
@@ -275,8 +298,7 @@ class Tracker:
         self.config = (config or TrackerConfig()).validate()
         c = self.config
         k = model.n_dofs
-        accel = np.concatenate([np.full(3, c.accel_sigma[0]), np.full(3, c.accel_sigma[1]),
-                                np.full(k, c.accel_sigma[2])])
+        accel = c.accel_sigmas(k)
         self._accel = accel
         self.estimator = SequenceEstimator(k, 1.0 / self.fps, accel, mode=mode, lag=lag)
         self.rng = np.random.default_rng(c.seed)
@@ -590,19 +612,6 @@ class Tracker:
         return float(np.sqrt(np.mean(np.concatenate(r2))))
 
     # ------------------------------------------------------------------------ frames
-    def _operator_prior(self, cam_T_model: gtsam.Pose3, dofs: np.ndarray,
-                        sigma: tuple[float, float, float] | None = None) -> FrameState:
-        """The operator's pose as a Gaussian: mean init.json, covariance from the config."""
-        c = self.config
-        k = self.model.n_dofs
-        sig = c.init_sigma if sigma is None else sigma
-        sd = np.concatenate([np.full(3, np.radians(sig[0])), np.full(3, sig[1]),
-                             np.full(k, np.radians(sig[2])),
-                             np.full(3, c.init_velocity_sigma[0]),
-                             np.full(3, c.init_velocity_sigma[1]),
-                             np.full(k, c.init_velocity_sigma[2])])
-        return FrameState(cam_T_model, np.asarray(dofs, float), np.zeros(6 + k), np.diag(sd ** 2))
-
     def initialize(self, frame: int, image: np.ndarray, cam_T_model: gtsam.Pose3,
                    dofs: np.ndarray, pixels: np.ndarray | None = None,
                    sigma: tuple[float, float, float] | None = None,
@@ -630,7 +639,7 @@ class Tracker:
         """
         t0 = _time.perf_counter()
         c = self.config
-        prior = self._operator_prior(cam_T_model, dofs, sigma)
+        prior = self.config.operator_prior(cam_T_model, dofs, sigma)
         self.estimator = SequenceEstimator(
             self.model.n_dofs, 1.0 / self.fps, self._accel, mode=self.estimator.mode,
             lag=self.estimator.lag, prior=prior)
