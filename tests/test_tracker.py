@@ -255,9 +255,7 @@ def test_gross_outliers_in_point_matches_are_rejected(clip, tmp_path, monkeypatc
             if rng.random() < 0.2:
                 angle = rng.uniform(0, 2 * np.pi)
                 shift = rng.uniform(15.0, 40.0) * np.array([np.cos(angle), np.sin(angle)])
-                bad = PointMatch(m.part, m.point_model, m.pixel + shift)
-                tracks[id(bad)] = tracks[id(m)]
-                m = bad
+                m = PointMatch(m.part, m.point_model, m.pixel + shift)
                 corrupted.append(1)
             out.append(m)
         return out, tried, tracks

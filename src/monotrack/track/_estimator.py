@@ -128,6 +128,17 @@ class SequenceResult:
         return FrameState(self.poses[i], self.dofs[i], self.velocities[i], self.covariances[i])
 
 
+def _isam2_params() -> gtsam.ISAM2Params:
+    """iSAM2 settings of the fixed-lag smoothers: exact back-substitution (the default wildfire
+    threshold 1e-3 leaves deltas unpropagated); check at every update, relinearise the variables
+    whose delta exceeds RELINEARIZE_THRESHOLD."""
+    isam = gtsam.ISAM2Params()
+    isam.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(0.0))
+    isam.setRelinearizeThreshold(RELINEARIZE_THRESHOLD)
+    isam.relinearizeSkip = 1
+    return isam
+
+
 def _gaussian_prior_factor(keys: list[int], dims: list[int], state: FrameState) -> gtsam.LinearContainerFactor:
     """A joint Gaussian on ``keys`` centred on ``state`` with ``state.covariance``.
 
@@ -244,14 +255,8 @@ class SequenceEstimator:
             if smoother == "batch":
                 self._smoother = gtsam.BatchFixedLagSmoother(float(self.lag), self._lm_params)
             else:
-                isam = gtsam.ISAM2Params()
-                # exact back-substitution (the default wildfire threshold 1e-3 leaves deltas
-                # unpropagated); check at every update, relinearise the variables whose delta
-                # exceeds RELINEARIZE_THRESHOLD
-                isam.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(0.0))
-                isam.setRelinearizeThreshold(RELINEARIZE_THRESHOLD)
-                isam.relinearizeSkip = 1
-                self._smoother = gtsam.IncrementalFixedLagSmoother(float(self.lag), isam)
+                self._smoother = gtsam.IncrementalFixedLagSmoother(float(self.lag),
+                                                                   _isam2_params())
             self.smoother = smoother
             self._window: list[int] = []
 

@@ -3,8 +3,8 @@
 Why: a texture point's model coordinates are taken, when the point is born, from the estimate of
 that frame (the surface point under its pixel). A smoother that keeps them fixed conditions on
 the filter's own errors: whatever offset the estimate had when the points were taken is written
-into the "measurements", and no smoother can remove it (docs/motion.md, "Smoothing with
-landmarks"). Here every texture point j is a variable: its rest-frame position on the surface of
+into the "measurements", and no smoother can remove it (docs/motion.md, "Smoothing a tracked
+sequence"). Here every texture point j is a variable: its rest-frame position on the surface of
 its part, ``p_j = p0_j + B_j l_j``, where ``p0_j`` is where the filter put it, ``B_j`` (3x2) an
 orthonormal basis of the surface's tangent plane there and ``l_j`` (2,) the unknown displacement
 along the surface (metres; a tangent plane is the surface to ~d²/2R: 10 µm for d = 1.5 mm on a
@@ -42,8 +42,8 @@ from monotrack.track._estimator import (
     FrameState,
     SequenceResult,
     _gaussian_prior_factor,
+    _isam2_params,
     _joint_covariance,
-    RELINEARIZE_THRESHOLD,
 )
 
 __all__ = ["LANDMARK_SIGMA", "L", "LandmarkFrameError", "smooth_with_landmarks", "tangent_bases"]
@@ -112,7 +112,6 @@ class LandmarkFrameError:
         self.bases = np.asarray(bases, float).reshape(-1, 3, 2)
         self.n_points = len(self.parts)
         T, q = cam_T_model.matrix(), np.asarray(dofs, float)
-        self.points = None
         if self.n_points:
             names = model.part_names
             pm = [PointMatch(names[p], x, u) for p, x, u in zip(self.parts, self.p0, pixels)]
@@ -288,21 +287,27 @@ def _landmark_blocks(Lam, n_state: int, m: int) -> np.ndarray:
     return blocks
 
 
-def _frame_covariances(graph, values, frames, n_dofs, landmark_keys) -> np.ndarray:
+def _schur_complement(H, n_state: int, m: int):
+    """``S = H_ff − H_fl D⁻¹ H_lf`` of a sparse ``H`` whose last ``2 m`` columns are ``m``
+    landmarks (``D`` block-diagonal 2x2: no factor couples two landmarks); also ``H_fl`` and
+    ``D⁻¹`` (sparse), None without landmarks."""
     from scipy import sparse
 
+    Hff = H[:n_state, :n_state]
+    if not m:
+        return Hff, None, None
+    B = H[:n_state, n_state:]
+    Dinv = sparse.block_diag(list(np.linalg.inv(_landmark_blocks(H, n_state, m))),
+                             format="csr")
+    return Hff - B @ Dinv @ B.T, B, Dinv
+
+
+def _frame_covariances(graph, values, frames, n_dofs, landmark_keys) -> np.ndarray:
     k = n_dofs
     d = 12 + 2 * k
     col, n_state, n = _columns(frames, k, landmark_keys)
     Lam, _ = _normal_equations(graph, values, col, n)
-    Lff = Lam[:n_state, :n_state]
-    if landmark_keys:
-        B = Lam[:n_state, n_state:]
-        blocks = _landmark_blocks(Lam, n_state, len(landmark_keys))
-        Dinv = sparse.block_diag(list(np.linalg.inv(blocks)), format="csr")
-        S = (Lff - B @ Dinv @ B.T).tocsr()
-    else:
-        S = Lff.tocsr()
+    S = _schur_complement(Lam, n_state, len(landmark_keys))[0].tocsr()
     # coupling span in frames
     coo = S.tocoo()
     span = int(np.max(np.abs(coo.row // d - coo.col // d))) if coo.nnz else 0
@@ -326,19 +331,10 @@ def _schur_solve(Lam, eta: np.ndarray, lam: float, n_state: int, m: int) -> np.n
     from scipy import sparse
     from scipy.linalg import solveh_banded
 
-    n = Lam.shape[0]
-    H = (Lam + lam * sparse.identity(n, format="csr")).tocsr()
-    Hff = H[:n_state, :n_state]
-    if m:
-        B = H[:n_state, n_state:]
-        Dinv = sparse.block_diag(list(np.linalg.inv(_landmark_blocks(H, n_state, m))),
-                                 format="csr")
-        BD = B @ Dinv
-        S = (Hff - BD @ B.T).tocoo()
-        rhs = eta[:n_state] - BD @ eta[n_state:]
-    else:
-        S = Hff.tocoo()
-        rhs = eta[:n_state]
+    H = (Lam + lam * sparse.identity(Lam.shape[0], format="csr")).tocsr()
+    S, B, Dinv = _schur_complement(H, n_state, m)
+    S = S.tocoo()
+    rhs = eta[:n_state] - B @ (Dinv @ eta[n_state:]) if m else eta[:n_state]
     up = S.col >= S.row
     r, c, v = S.row[up], S.col[up], S.data[up]
     u = int((c - r).max()) if len(r) else 0
@@ -375,13 +371,11 @@ def schur_levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.V
     col, n_state, n = _columns(frames, n_dofs, landmark_keys)
     keys = sorted(col)
     err0 = err = graph.error(values)
-    lam, nu = None, 2.0
+    lam, nu = 1e-5, 2.0  # GTSAM's lambdaInitial
     it = 0
     with threadpool_limits(limits=1, user_api="blas"):  # same bytes in every process
         while it < max_iterations:
             Lam, eta = _normal_equations(graph, values, col, n)
-            if lam is None:
-                lam = 1e-5
             accepted = False
             while lam < 1e10:
                 delta = _schur_solve(Lam, eta, lam, n_state, (n - n_state) // 2)
@@ -462,10 +456,9 @@ def smooth_with_landmarks(model: ArticulatedModel, camera: Camera, frames: list[
     k = model.n_dofs
     dims = [6] + ([k] if k else []) + [6 + k]
     ids = np.array(sorted(landmarks), dtype=np.int64)
-    if len(ids):
-        parts = np.array([landmarks[j][0] for j in ids], int)
-        p0 = np.array([landmarks[j][1] for j in ids], float).reshape(-1, 3)
-        bases = tangent_bases(np.array([landmarks[j][2] for j in ids], float))
+    parts = np.array([landmarks[j][0] for j in ids], int)
+    p0 = np.array([landmarks[j][1] for j in ids], float).reshape(-1, 3)
+    bases = tangent_bases(np.array([landmarks[j][2] for j in ids], float).reshape(-1, 3))
     row = {int(j): r for r, j in enumerate(ids)}
     births: dict[int, list[int]] = {}
     for j in ids:
@@ -498,9 +491,7 @@ def smooth_with_landmarks(model: ArticulatedModel, camera: Camera, frames: list[
                 g.push_back(gtsam.PriorFactorVector(L(j), np.zeros(2), lm_noise))
         if obs_ids or fr.edges:
             r = np.array([row[j] for j in obs_ids], int)
-            err = LandmarkFrameError(model, camera, parts[r] if len(r) else np.zeros(0, int),
-                                     p0[r] if len(r) else np.zeros((0, 3)),
-                                     bases[r] if len(r) else np.zeros((0, 3, 2)),
+            err = LandmarkFrameError(model, camera, parts[r], p0[r], bases[r],
                                      np.array(pix, float).reshape(-1, 2), fr.edges, sigma_px,
                                      fr.guess.pose, fr.guess.dofs)
             g.push_back(landmark_frame_factor(err, fr.frame, obs_ids))
@@ -514,10 +505,6 @@ def smooth_with_landmarks(model: ArticulatedModel, camera: Camera, frames: list[
                           if k else np.zeros(0),
                           np.asarray(values.atVector(V(f)), float), cov)
 
-    params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(50)
-    params.setRelativeErrorTol(1e-6)
-    params.setAbsoluteErrorTol(1e-9)
     states: dict[int, FrameState] = {}
     stats = {"n_landmarks": int(len(ids))}
     if mode == "batch":
@@ -534,24 +521,23 @@ def smooth_with_landmarks(model: ArticulatedModel, camera: Camera, frames: list[
             stats.update(info)
         elif solver == "gtsam":
             # COLAMD (GTSAM's default); an explicit landmarks-first ordering was 15x slower
+            params = gtsam.LevenbergMarquardtParams()  # the tolerances of the Schur LM
+            params.setMaxIterations(50)
+            params.setRelativeErrorTol(1e-6)
+            params.setAbsoluteErrorTol(1e-9)
             opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
             result = opt.optimize()
             stats.update(iterations=int(opt.iterations()), error_start=float(graph.error(values)),
                          error_end=float(graph.error(result)))
         else:
             raise InputError(f"expected schur or gtsam, got {solver!r}", field="solver")
-        covs = frame_covariances(graph, result, [fr.frame for fr in frames], k,
-                                 [L(j) for j in ids])
+        covs = frame_covariances(graph, result, [fr.frame for fr in frames], k, lm_keys)
         for fr, cov in zip(frames, covs):
             states[fr.frame] = read(result, None, fr.frame, cov)
     elif mode == "fixed-lag":
         if lag is None or lag < 0:
             raise InputError(f"expected a lag >= 0, got {lag!r}", field="lag")
-        isam = gtsam.ISAM2Params()
-        isam.setOptimizationParams(gtsam.ISAM2GaussNewtonParams(0.0))
-        isam.setRelinearizeThreshold(RELINEARIZE_THRESHOLD)
-        isam.relinearizeSkip = 1
-        smoother = gtsam.IncrementalFixedLagSmoother(float(lag), isam)
+        smoother = gtsam.IncrementalFixedLagSmoother(float(lag), _isam2_params())
         window: list[int] = []
         for i, fr in enumerate(frames):
             leaving = [f for f in window if f < fr.frame - lag]

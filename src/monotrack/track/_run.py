@@ -68,7 +68,9 @@ def save_matches(path: Path, model: ArticulatedModel, points: list[PointMatch],
     landmark smoother).
     """
     extra = {}
-    if point_tracks is not None and len(point_tracks) == len(points):
+    if point_tracks is not None:
+        if len(point_tracks) != len(points):
+            raise ValueError(f"{len(point_tracks)} point tracks for {len(points)} point matches")
         extra = dict(point_id=np.array([t[0] for t in point_tracks], dtype=np.int64),
                      point_born=np.array([t[1] for t in point_tracks], dtype=np.int64),
                      point_normal=np.array([t[2] for t in point_tracks], float).reshape(-1, 3))
@@ -83,6 +85,16 @@ def save_matches(path: Path, model: ArticulatedModel, points: list[PointMatch],
 
 def load_matches(path: Path, model: ArticulatedModel) -> tuple[list[PointMatch], list[EdgeMatch]]:
     """Read what :func:`save_matches` wrote."""
+    pts, edges, _ = load_frame_matches(path, model)
+    return pts, edges
+
+
+def load_frame_matches(path: Path, model: ArticulatedModel
+                       ) -> tuple[list[PointMatch], list[EdgeMatch],
+                                  tuple[np.ndarray, np.ndarray, np.ndarray] | None]:
+    """:func:`load_matches` plus the point tracks ``(point_id (n,), point_born (n,),
+    point_normal (n, 3))``, or None when the file has none (written before they were stored, or
+    by another tool); one read of the file."""
     try:
         d = np.load(path)
         names = model.part_names
@@ -90,27 +102,20 @@ def load_matches(path: Path, model: ArticulatedModel) -> tuple[list[PointMatch],
                zip(d["point_part"], d["point_model"], d["point_pixel"])]
         edges = [EdgeMatch(names[p], m[0], m[1], px[0], px[1]) for p, m, px in
                  zip(d["edge_part"], d["edge_model"], d["edge_pixel"])]
+        tracks = None
+        if "point_id" in d:
+            tracks = (np.asarray(d["point_id"], np.int64), np.asarray(d["point_born"], np.int64),
+                      np.asarray(d["point_normal"], float))
     except (OSError, KeyError, ValueError, IndexError) as exc:
         raise InputError(f"cannot read stored matches ({exc})", path) from None
-    return pts, edges
-
-
-def load_point_tracks(path: Path, n_points: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """``(point_id (n,), point_born (n,), point_normal (n, 3))`` of a matches file, or None when
-    it has none (written before they were stored, or by another tool)."""
-    try:
-        d = np.load(path)
-        if "point_id" not in d:
-            return None
-        ids, born = np.asarray(d["point_id"], np.int64), np.asarray(d["point_born"], np.int64)
-        normals = np.asarray(d["point_normal"], float)
-    except (OSError, KeyError, ValueError) as exc:
-        raise InputError(f"cannot read stored point tracks ({exc})", path) from None
-    if ids.shape != (n_points,) or born.shape != (n_points,) or normals.shape != (n_points, 3) \
-            or not np.all(np.isfinite(normals)):
-        raise InputError(f"expected {n_points} point ids, birth frames and finite normals",
-                         path, "point_id")
-    return ids, born, normals
+    if tracks is not None:
+        n = len(pts)
+        ids, born, normals = tracks
+        if ids.shape != (n,) or born.shape != (n,) or normals.shape != (n, 3) \
+                or not np.all(np.isfinite(normals)):
+            raise InputError(f"expected {n} point ids, birth frames and finite normals",
+                             path, "point_id")
+    return pts, edges, tracks
 
 
 def _mesh_edges(model: ArticulatedModel) -> list[np.ndarray]:
@@ -508,8 +513,8 @@ def smooth_tracked(tracked: str | Path, model: ArticulatedModel, mode: str = "ba
     for i, f in enumerate(filt.frame):
         f = int(f)
         path = matches_dir / f"{f:05d}.npz"
-        pts, edges = load_matches(path, model)
-        stored.append((f, pts, edges, load_point_tracks(path, len(pts))))
+        pts, edges, tracks = load_frame_matches(path, model)
+        stored.append((f, pts, edges, tracks))
         st = str(status[i]) if status is not None else "tracked"
         rows[f] = (st, len(pts), len(edges),
                    float(filt.extra["rms_px"][i]) if "rms_px" in filt.extra else float("nan"))

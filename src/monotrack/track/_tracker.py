@@ -399,13 +399,13 @@ class Tracker:
         return ok
 
     def _point_matches(self, image: np.ndarray, kin, search_half: int
-                       ) -> tuple[list[PointMatch], int, dict]:
+                       ) -> tuple[list[PointMatch], int, list]:
         """Matches of the visible points, the number tried, and each match's track identity
-        keyed by ``id(match)``."""
+        ``(point id, born, normal_model)`` (a list parallel to the matches)."""
         c = self.config
         pts: list[TrackedSurfacePoint] = self.points.data if self.points else []
         if not pts:
-            return [], 0, {}
+            return [], 0, []
         pids = self.points.ids
         P_c, pix, visible, G = self._project_points(kin, pts)
         part = np.array([p.part for p in pts], dtype=int)
@@ -419,7 +419,7 @@ class Tracker:
             visible &= self._visible_in(self._last_rendering, P0, pix0, part)
         idx = np.flatnonzero(visible)
         if idx.size == 0:
-            return [], 0, {}
+            return [], 0, []
         A = local_affine(np.array([pts[i].point_model for i in idx]),
                          np.array([pts[i].normal_model for i in idx]),
                          np.array([pts[i].ref_cam_T_part for i in idx]), G[idx],
@@ -427,9 +427,9 @@ class Tracker:
         good = np.all(np.isfinite(A.reshape(len(idx), -1)), axis=1)
         idx, A = idx[good], A[good]
         if idx.size == 0:
-            return [], 0, {}
+            return [], 0, []
         halves = np.array([pts[i].patch.shape[0] // 2 for i in idx])
-        out, tracks = [], {}
+        out, tracks = [], []
         for h in np.unique(halves):  # one batched search per patch size
             sel = np.flatnonzero(halves == h)
             res = match_points(image, np.stack([pts[idx[j]].patch for j in sel]),
@@ -437,9 +437,9 @@ class Tracker:
             for m, j in enumerate(sel):
                 if res.ok[m]:
                     p = pts[idx[j]]
-                    match = PointMatch(self.model.part_names[p.part], p.point_model, res.pixels[m])
-                    out.append(match)
-                    tracks[id(match)] = (pids[idx[j]], p.born, p.normal_model)
+                    out.append(PointMatch(self.model.part_names[p.part], p.point_model,
+                                          res.pixels[m]))
+                    tracks.append((pids[idx[j]], p.born, p.normal_model))
         return out, int(idx.size), tracks
 
     # ------------------------------------------------------------------------ point upkeep
@@ -571,22 +571,28 @@ class Tracker:
 
     # ------------------------------------------------------------------------ solving
     def _gate(self, point_matches, edge_matches, pred: FrameState):
-        """Robust localisation from the prediction: which matches are inliers."""
+        """Robust localisation from the prediction: which matches are inliers.
+
+        Returns the inlier point and edge matches, the localisation (None when not run), and
+        the indices of the kept point matches (for lists parallel to them).
+        """
         c = self.config
         n_obs = len(point_matches) + len(edge_matches)
+        kept = np.arange(len(point_matches))
         if c.robust is None or n_obs < c.min_observations:
-            return point_matches, edge_matches, None
+            return point_matches, edge_matches, None, kept
         try:
             loc = localize(self.model, self.camera, point_matches, edge_matches,
                            cam_T_model0=pred.pose, dofs0=pred.dofs, sigma_px=c.sigma_px,
                            robust=c.robust, priors="limits", max_iterations=30)
         except InputError:  # underconstrained, or a degenerate match at this pose
-            return point_matches, edge_matches, None
-        w = loc.weights
+            return point_matches, edge_matches, None, kept
+        inlier = loc.weights >= c.inlier_weight
         npt = len(point_matches)
-        pm = [m for m, wi in zip(point_matches, w[:npt]) if wi >= c.inlier_weight]
-        em = [m for m, wi in zip(edge_matches, w[npt:]) if wi >= c.inlier_weight]
-        return pm, em, loc
+        kept = np.flatnonzero(inlier[:npt])
+        pm = [point_matches[i] for i in kept]
+        em = [m for m, ok in zip(edge_matches, inlier[npt:]) if ok]
+        return pm, em, loc, kept
 
     def _rms_px(self, state: FrameState, point_matches, edge_matches) -> float:
         if not point_matches and not edge_matches:
@@ -658,7 +664,7 @@ class Tracker:
             rendering = render(self.model, self.camera, pose, q, kinematics=kin)
             widen = search_factor if it < 2 else 1.0
             found, tried = self._limb_matches(image, kin, rendering.depth, widen)
-            pm, found, _ = self._gate((), found, FrameState(pose, q, None, None))
+            pm, found, _, _ = self._gate((), found, FrameState(pose, q, None, None))
             if not found:
                 break
             try:
@@ -728,7 +734,8 @@ class Tracker:
             image, kin, c.start_search_half if early else c.search_half)
         em, n_limb_tried = self._limb_matches(image, kin, depth, 2.0 if early else 1.0)
         n_found = len(pm) + len(em)
-        pm, em, loc = self._gate(pm, em, pred)
+        pm, em, loc, kept = self._gate(pm, em, pred)
+        tracks = [tracks[i] for i in kept]
         n_obs = len(pm) + len(em)
         # quality of the frame (compare ViSP's projection-error test): enough matches, most of
         # them consistent with one pose, and a small image residual at that pose
@@ -762,7 +769,7 @@ class Tracker:
                     return r
             state = self.estimator.add_frame(frame, [], None)
             status = "lost" if frame - self._last_good >= c.lost_after else "predicted"
-            pm, em = [], []
+            pm, em, tracks = [], [], []
         rendering = render(self.model, self.camera, state.pose, state.dofs)
         self._last_rendering = rendering
         if status == "tracked":
@@ -771,7 +778,7 @@ class Tracker:
             self.points.frame = frame  # keep the renewal schedule's clock
         return FrameResult(frame, state, status, len(pm), len(em), n_pt_tried, n_limb_tried,
                            self._rms_px(state, pm, em), pm, em, _time.perf_counter() - t0,
-                           [tracks[id(m)] for m in pm])
+                           tracks)
 
     def _reinitialize(self, frame: int, image: np.ndarray, t0: float) -> FrameResult | None:
         """Re-register near the last good pose after a loss; None when it does not hold.
