@@ -54,6 +54,19 @@ def _resolve(path: str, name: str) -> Path:
     return p / name if p.is_dir() else p
 
 
+def read_poses_arg(poses: str, model_path: str):
+    """The POSES argument of ``energy`` / ``export``: a file, or a folder's ``poses.csv`` (else
+    its ``truth.csv``); returns ``(path, model, table)``."""
+    from monotrack.io import read_pose_csv
+    from monotrack.model import load_model
+
+    poses_path = _resolve(poses, "poses.csv")
+    if not poses_path.exists() and Path(poses).is_dir():
+        poses_path = Path(poses) / "truth.csv"
+    model = load_model(model_path)
+    return poses_path, model, read_pose_csv(poses_path, model.dof_names)
+
+
 def gravity_for(poses_path: Path, gravity=None) -> tuple[np.ndarray, str]:
     """The gravity direction and where it came from (option, meta.json, default)."""
     from monotrack.biomech._energy import check_gravity
@@ -78,14 +91,8 @@ def _write_csv(path: Path, header: list[str], rows: list[list]) -> None:
 
 def run(args) -> int:
     from monotrack.biomech import analyse_energy, plot_energies, plot_work, segment_inertias
-    from monotrack.io import read_pose_csv
-    from monotrack.model import load_model
 
-    poses_path = _resolve(args.poses, "poses.csv")
-    if not poses_path.exists() and Path(args.poses).is_dir():
-        poses_path = Path(args.poses) / "truth.csv"
-    model = load_model(args.model)
-    table = read_pose_csv(poses_path, model.dof_names)
+    poses_path, model, table = read_poses_arg(args.poses, args.model)
     gravity, gravity_src = gravity_for(poses_path, args.gravity)
     try:
         inertias = segment_inertias(model, args.table, body_mass=args.mass, sex=args.sex,

@@ -38,15 +38,9 @@ def register(sub) -> None:
 def run(args) -> int:
     from monotrack.biomech import joint_angles, joint_centers, write_c3d, write_mot, write_trc
     from monotrack.biomech import yup_R_cam
-    from monotrack.cli.cmd_energy import _resolve, gravity_for
-    from monotrack.io import read_pose_csv
-    from monotrack.model import load_model
+    from monotrack.cli.cmd_energy import gravity_for, read_poses_arg
 
-    poses_path = _resolve(args.poses, "poses.csv")
-    if not poses_path.exists() and Path(args.poses).is_dir():
-        poses_path = Path(args.poses) / "truth.csv"
-    model = load_model(args.model)
-    table = read_pose_csv(poses_path, model.dof_names)
+    poses_path, model, table = read_poses_arg(args.poses, args.model)
     n = len(table)
     if n < 2:
         raise InputError("need at least two frames", poses_path)
