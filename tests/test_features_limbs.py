@@ -425,3 +425,64 @@ def test_fit_line_ransac(rng):
     np.testing.assert_array_equal(inl, inl2)
     with pytest.raises(InputError, match="points"):
         fit_line_ransac(pts[:1], 0.5, rng)
+
+
+# ----------------------------------------------------------------------------- curved outlines
+def _disc_outline(center=(160.0, 120.0), radius=60.0, n=720):
+    """A dark disc's outline as a clockwise (in the image) polyline, so that the segment normal
+    ``(d_v, -d_u)`` of its chords points into the disc (the body side of limb edges)."""
+    t = -np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    return np.column_stack([center[0] + radius * np.cos(t), center[1] + radius * np.sin(t)])
+
+
+def test_outline_offsets_are_the_arc_sagitta():
+    R, pix = 60.0, _disc_outline()
+    chain = np.arange(len(pix))
+    edges = np.column_stack([chain, np.roll(chain, -1)])
+    seg = limb_segments(edges, pix, segment_length=30.0, max_deviation=1.0)
+    off = seg.outline_offsets(10)
+    assert off.shape == (len(seg), 10) and len(seg.outlines) == len(seg)
+    w = (np.arange(10) + 0.5) / 10
+    for s in range(len(seg)):
+        half = np.linalg.norm(seg.pixels_b[s] - seg.pixels_a[s]) / 2
+        x = (w * 2 - 1) * half
+        expected = -(np.sqrt(R ** 2 - x ** 2) - np.sqrt(R ** 2 - half ** 2))   # outward: < 0
+        np.testing.assert_allclose(off[s], expected, atol=0.01)
+    assert off.min() < -0.5                                     # the chords do sag by ~1 px
+    # a straight chain has none
+    line = np.column_stack([np.arange(100.0, 161.0), np.full(61, 100.0)])
+    e = np.column_stack([np.arange(60), np.arange(1, 61)])
+    np.testing.assert_array_equal(limb_segments(e, line, 30.0, 1.0).outline_offsets(10), 0.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_register_limbs_with_outline_offsets_estimates_the_chord(seed):
+    rng = np.random.default_rng(seed)
+    center = np.array([160.0, 120.0]) + rng.uniform(-2, 2, 2)
+    pix = _disc_outline(center)
+    img = render([pix], blur=1.0, noise=3.0, rng=rng)
+    chain = np.arange(len(pix))
+    seg = limb_segments(np.column_stack([chain, np.roll(chain, -1)]), pix, 30.0, 1.0)
+    pred = np.stack([seg.pixels_a, seg.pixels_b], axis=1)
+
+    def end_offsets(m):
+        """Signed distance (into the disc) from the fitted line to the chord's two ends."""
+        a, b = m.segments[:, 0], m.segments[:, 1]
+        n = segment_normals(a, b)
+        return np.stack([np.einsum("ij,ij->i", pred[:, k] - a, n) for k in (0, 1)], axis=1)
+
+    plain = register_limbs(img, pred, np.random.default_rng(0), dark_side=1)
+    fixed = register_limbs(img, pred, np.random.default_rng(0), dark_side=1,
+                           outline_offsets=seg.outline_offsets(10))
+    assert plain.ok.all() and fixed.ok.all()
+    # without the offsets the line is the arc's least-squares line, outside the chord by about
+    # two thirds of the sagitta; with them it is the chord
+    sagitta = -seg.outline_offsets(10).min(axis=1)
+    assert np.median(end_offsets(plain)) > 0.5 * np.median(sagitta)
+    assert np.abs(np.median(end_offsets(fixed))) < 0.05
+    assert np.abs(end_offsets(fixed)).max() < TOL["features_edge_px"]
+    # the reported points are where the edge is (on the circle), not moved by the offsets
+    r = np.linalg.norm(fixed.points - center, axis=2)
+    assert np.nanmax(np.abs(r - 60.0)) < TOL["features_edge_px"]
+    with pytest.raises(InputError, match="outline_offsets"):
+        register_limbs(img, pred, np.random.default_rng(0), outline_offsets=np.zeros((1, 10)))

@@ -349,3 +349,52 @@ def test_landmark_smoothing_bridges_frames_without_matches(clip, tmp_path, mode)
     flex = model.dof_names.index("knee_flexion")
     err = np.degrees(np.abs(sm.dofs[list(gap), flex] - truth.dofs[list(gap), flex]))
     assert err.max() < BOUNDS["knee_flexion_deg"]
+
+
+def _endpoint_offsets(model, camera, matches, cam_T_model, dofs):
+    """Signed distance (px, positive on the body side of the line) of each limb's two model
+    endpoints, projected at a pose, to its image line; per part."""
+    kin = model.kinematics(cam_T_model, dofs)
+    out: dict[str, list] = {}
+    for e in matches:
+        G = kin.cam_T_parts[model.part_names.index(e.part)]
+        ab = np.stack([G[:3, :3] @ e.end_model_a + G[:3, 3], G[:3, :3] @ e.end_model_b + G[:3, 3]])
+        px, _ = camera.project(ab)
+        d = e.pixel_b - e.pixel_a
+        n = np.array([d[1], -d[0]]) / np.linalg.norm(d)
+        out.setdefault(e.part, []).extend((px - e.pixel_a) @ n)
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def test_limb_outline_correction_puts_the_lines_on_the_chords(clip, tmp_path):
+    """At the true pose, the limbs' lines without the correction lie outside their chords (the
+    convex outline's bulge, measured 0.04-0.09 px at 600 frames); with it, on them."""
+    import cv2
+
+    model = load_model(clip / "model")
+    camera = load_camera(clip / "camera.json")
+    truth = read_pose_csv(clip / "truth.csv", model.dof_names)
+    medians = {}
+    for corr in (False, True):
+        tr = Tracker(model, camera, 60.0, TrackerConfig(limb_outline_correction=corr))
+        offs: dict[str, list] = {}
+        for f in range(0, 40, 2):
+            img = cv2.imread(str(clip / "frames" / f"{f:05d}.png"), cv2.IMREAD_GRAYSCALE)
+            m = tr.limb_matches(img, truth.pose(f), truth.dofs[f])
+            for k, v in _endpoint_offsets(model, camera, m, truth.pose(f), truth.dofs[f]).items():
+                offs.setdefault(k, []).extend(v)
+        medians[corr] = {k: float(np.median(v)) for k, v in offs.items()}
+    assert medians[False]["shank"] > 0.05 and medians[False]["thigh"] > 0.02
+    for part in ("thigh", "shank"):              # most of the bulge removed
+        assert abs(medians[True][part]) < medians[False][part] / 3
+    with pytest.raises(InputError, match="limb_outline_correction"):
+        TrackerConfig(limb_outline_correction="yes").validate()
+    # the command line's switch reaches the tracker and is recorded
+    args = ["track", str(clip / "frames"), "--fps", "60", "--model", str(clip / "model"),
+            "--camera", str(clip / "camera.json"), "--init", str(clip / "init.json"),
+            "--end", "3", "--quiet"]
+    for flag, want in (([], False), (["--limb-outline-correction"], True)):
+        out = tmp_path / f"out{want}"
+        assert main(args + ["--out", str(out)] + flag) == 0
+        meta = json.loads((out / "track.json").read_text())
+        assert meta["config"]["limb_outline_correction"] is want

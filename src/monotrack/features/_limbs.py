@@ -246,6 +246,8 @@ class LimbSegments:
         Their projections, pixels.
     n_edges : ndarray of int, shape (S,)
         Number of limb edges merged in each segment.
+    outlines : tuple of ndarray, each shape (n_edges[s] + 1, 2)
+        The projected outline (the chain's polyline, pixels) each segment is the chord of.
     """
 
     vertex_a: np.ndarray
@@ -253,9 +255,51 @@ class LimbSegments:
     pixels_a: np.ndarray
     pixels_b: np.ndarray
     n_edges: np.ndarray
+    outlines: tuple = ()
 
     def __len__(self) -> int:
         return int(self.vertex_a.shape[0])
+
+    def outline_offsets(self, n_samples: int) -> np.ndarray:
+        """Offsets of each outline from its chord at the chord's limb-registration samples.
+
+        A convex outline bulges out of its chords (up to ``max_deviation``). The image edge is
+        registered at ``n_samples`` points of the chord (at ``(i + 1/2) / n`` of its length, along
+        the normal ``(d_v, -d_u)`` of :func:`segment_normals`), and a line fitted through them lies
+        on the *outline*'s least-squares line, outside the chord by about two thirds of the bulge
+        (0.03 px on the thigh, 0.08 px on the shank of the leg model in the reference view,
+        measured at the true pose). Subtracting these offsets from the registered positions
+        (``register_limbs(..., outline_offsets=...)``) makes the fitted line an estimate of
+        the chord itself, which is what the pose solver constrains (its two model vertices).
+
+        Parameters
+        ----------
+        n_samples : int
+
+        Returns
+        -------
+        ndarray, shape (S, n_samples)
+            Signed offsets along the segment's normal ``(d_v, -d_u)`` (positive into the body),
+            pixels; linear interpolation of the outline's vertices by their projection on the
+            chord.
+        """
+        n = check_positive_int(n_samples, "n_samples", 1)
+        w = (np.arange(n) + 0.5) / n
+        out = np.zeros((len(self), n))
+        for s, poly in enumerate(self.outlines):
+            if poly.shape[0] <= 2:
+                continue
+            d = poly[-1] - poly[0]
+            length = float(np.hypot(d[0], d[1]))
+            if length <= 0:
+                continue
+            t = d / length
+            rel = poly - poly[0]
+            along = rel @ t
+            across = rel @ np.array([t[1], -t[0]])
+            order = np.argsort(along, kind="stable")
+            out[s] = np.interp(w * length, along[order], across[order])
+        return out
 
 
 def _chains(edges: np.ndarray) -> list[list[int]]:
@@ -378,7 +422,7 @@ def limb_segments(edges: ArrayLike, pixels: ArrayLike, segment_length: float = 3
     segment_length = check_number(segment_length, "segment_length", 0.0)
     max_deviation = check_number(max_deviation, "max_deviation", 0.0)
     min_length = check_number(min_length, "min_length", 0.0)
-    va, vb, ne = [], [], []
+    va, vb, ne, outlines = [], [], [], []
     for chain in _chains(E):
         p = px[chain]
         if not np.all(np.isfinite(p)):
@@ -387,7 +431,8 @@ def limb_segments(edges: ArrayLike, pixels: ArrayLike, segment_length: float = 3
             va.append(chain[i])
             vb.append(chain[j])
             ne.append(j - i)
+            outlines.append(p[i:j + 1])
     va_a = np.array(va, dtype=np.int64)
     vb_a = np.array(vb, dtype=np.int64)
     return LimbSegments(va_a, vb_a, px[va_a].reshape(-1, 2), px[vb_a].reshape(-1, 2),
-                        np.array(ne, dtype=np.int64))
+                        np.array(ne, dtype=np.int64), tuple(outlines))

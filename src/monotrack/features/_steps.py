@@ -14,6 +14,7 @@ All correlations are zero-mean normalised (ZNCC); profiles are sampled bilinearl
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 
@@ -504,12 +505,16 @@ def register_limbs(image: ArrayLike, segs_pred: ArrayLike, rng: np.random.Genera
                    n_samples: int = 10, search_half: float = 8.0, dark_side: int = 1,
                    template_half: float = 4.0, step: float = 0.5, min_score: float = 0.7,
                    min_contrast: float = 10.0, inlier_threshold: float = 1.0,
-                   iterations: int = 100, min_inlier_fraction: float = 0.5) -> LimbMatches:
+                   iterations: int = 100, min_inlier_fraction: float = 0.5,
+                   outline_offsets: ArrayLike | None = None) -> LimbMatches:
     """Register predicted limb segments on the image's step edges (first frame, no previous image).
 
     Each of ``n_samples`` samples of a segment is registered by :func:`register_step_edges` along
     the segment's normal ``(d_v, -d_u)``; a RANSAC line through the accepted positions gives the
-    matched segment.
+    matched segment.  With ``outline_offsets`` (the predicted outline's offsets from each chord
+    at the samples, :meth:`LimbSegments.outline_offsets`) the positions are moved back by them
+    before the fit, so that the line estimates the chord rather than the curved outline's
+    least-squares line.
 
     Parameters
     ----------
@@ -522,23 +527,35 @@ def register_limbs(image: ArrayLike, segs_pred: ArrayLike, rng: np.random.Genera
         into the body for limbs oriented by :func:`limb_edges` (so +1 for a dark body).
     inlier_threshold, iterations, min_inlier_fraction
         See :func:`track_limbs`.
+    outline_offsets : array-like, shape (S, n_samples), optional
+        Signed offsets along each segment's normal (positive into the body), pixels.
 
     Returns
     -------
     LimbMatches
+        ``points`` are the registered positions (where the edge is), before any offset.
     """
     s1 = _check_segments(segs_pred, "segs_pred")
     n = check_positive_int(n_samples, "n_samples", 2)
     inlier_threshold = check_number(inlier_threshold, "inlier_threshold", 0.0)
     iterations = check_positive_int(iterations, "iterations", 1)
     S = s1.shape[0]
+    if outline_offsets is not None:
+        outline_offsets = check_array(outline_offsets, (S, n), "outline_offsets")
     p = _sample_segments(s1, n).reshape(-1, 2)
     nrm = np.repeat(_normals(s1), n, axis=0)
     r = register_step_edges(image, p, nrm, search_half, template_half=template_half,
                             dark_side=dark_side, step=step, min_score=min_score,
                             min_contrast=min_contrast)
-    return _fit_segments(r.pixels.reshape(S, n, 2), r.ok.reshape(S, n), s1, rng, inlier_threshold,
-                         iterations, min_inlier_fraction, r.score.reshape(S, n))
+    found = r.pixels.reshape(S, n, 2)
+    fit_on = found
+    if outline_offsets is not None:
+        fit_on = found - outline_offsets[..., None] * nrm.reshape(S, n, 2)
+    m = _fit_segments(fit_on, r.ok.reshape(S, n), s1, rng, inlier_threshold,
+                      iterations, min_inlier_fraction, r.score.reshape(S, n))
+    if outline_offsets is None:
+        return m
+    return dataclasses.replace(m, points=np.where(r.ok.reshape(S, n)[..., None], found, np.nan))
 
 
 def register_limb(image: ArrayLike, seg_pred: ArrayLike, rng: np.random.Generator,

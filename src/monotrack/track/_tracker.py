@@ -92,6 +92,16 @@ class TrackerConfig:
         A merged limb segment stays within this distance of the mesh's contour polyline,
         pixels (the chord of a convex outline lies inside it: 1 px biased the limbs by a third
         of a pixel, docs/tracker.md).
+    limb_outline_correction : bool
+        Fit each limb's image line to the registered edge positions moved back by the predicted
+        outline's offsets from its chord (:meth:`LimbSegments.outline_offsets`), so that the line
+        estimates the chord the solver constrains. Without it the line lies on the curved
+        outline's least-squares line, outside the chord by 0.04 px (thigh) to 0.08 px (shank)
+        at the true pose (median), which makes the parts look nearer: the smoother's depth
+        error is 2-3 mm without and 0.7-1.3 mm with it. Off by default: the offsets are taken
+        at the prediction, and with them the rotations about the segments' axes, which the
+        limbs barely see, drift further on most seeds (docs/tracker.md, "Limb outline
+        correction").
     limb_search_half : float
         Step-edge search either side of a predicted limb, pixels.
     limb_samples : int
@@ -154,6 +164,7 @@ class TrackerConfig:
     limb_segment_px: float = 30.0
     limb_min_px: float = 10.0
     limb_max_deviation_px: float = 0.25
+    limb_outline_correction: bool = False
     limb_search_half: float = 8.0
     limb_samples: int = 10
     sigma_px: float = 0.5
@@ -186,6 +197,9 @@ class TrackerConfig:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
                 raise InputError(f"expected a positive number, got {v!r}", field=name)
+        if not isinstance(self.limb_outline_correction, (bool, np.bool_)):
+            raise InputError(f"expected True or False, got {self.limb_outline_correction!r}",
+                             field="limb_outline_correction")
         for name in ("accel_sigma", "init_sigma", "init_velocity_sigma", "reinit_sigma"):
             v = getattr(self, name)
             if len(v) != 3 or not all(np.isfinite(a) and a > 0 for a in v):
@@ -319,7 +333,7 @@ class Tracker:
         """Limb segments at ``kin`` registered on the image's dark/white steps (all at once)."""
         c = self.config
         H, W = image.shape
-        segs_all, owner, ends = [], [], []
+        segs_all, owner, ends, offsets = [], [], [], []
         for i, name in enumerate(self.model.part_names):
             G = kin.cam_T_parts[i]
             V_cam = self._vertices[i] @ G[:3, :3].T + G[:3, 3]
@@ -344,10 +358,13 @@ class Tracker:
             segs_all.append(seg[inside])
             owner += [i] * int(inside.sum())
             ends += list(zip(segs.vertex_a[inside], segs.vertex_b[inside]))
+            if c.limb_outline_correction:
+                offsets.append(segs.outline_offsets(c.limb_samples)[inside])
         if not owner:
             return [], 0
         m = register_limbs(image, np.concatenate(segs_all), self.rng, n_samples=c.limb_samples,
-                           search_half=widen * c.limb_search_half)
+                           search_half=widen * c.limb_search_half,
+                           outline_offsets=np.concatenate(offsets) if offsets else None)
         out = [EdgeMatch(self.model.part_names[i], self._vertices[i][a], self._vertices[i][b],
                          m.segments[s, 0], m.segments[s, 1])
                for s, (i, (a, b)) in enumerate(zip(owner, ends)) if m.ok[s]]
