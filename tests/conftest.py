@@ -2,11 +2,23 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import trimesh
 
-from monotrack.model import ArticulatedModel, Dof, Part
+from monotrack.camera import Camera
+from monotrack.model import ArticulatedModel, Dof, Part, load_model
+
+#: The shipped leg model (data/models/leg).
+LEG_PATH = Path(__file__).resolve().parents[1] / "data" / "models" / "leg" / "model.json"
+
+#: The common test camera (VGA, fx != fy, off-centre principal point) and the same camera with
+#: distortion (k1, k2, p1, p2, k3). Modules that need another camera define it locally.
+CAMERA = Camera(640, 480, 800.0, 780.0, 322.0, 238.0)
+CAMERA_DIST = Camera(640, 480, 800.0, 780.0, 322.0, 238.0,
+                     np.array([-0.2, 0.05, 1e-3, -2e-3, 0.01]))
 
 #: Tolerances, named once (STYLE.md habit 7).
 TOL = {
@@ -106,6 +118,12 @@ def random_tree_model(rng: np.random.Generator, n_parts: int = 5, dofs_per_joint
             kind = "translation" if rng.random() < 0.25 else "rotation"
             dofs.append(Dof(f"d{i}_{j}", kind, f"p{i}", axis, rng.normal(0, 0.3, 3)))
     return ArticulatedModel("random", parts, dofs)
+
+
+@pytest.fixture(scope="session")
+def leg_model() -> ArticulatedModel:
+    """The shipped leg model, loaded once per session (tests must not mutate it)."""
+    return load_model(LEG_PATH)
 
 
 @pytest.fixture

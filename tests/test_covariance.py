@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import gtsam
 import numpy as np
 import pytest
@@ -11,7 +9,6 @@ from scipy.stats import chi2
 
 from conftest import TOL
 from monotrack.camera import Camera
-from monotrack.model import load_model
 from monotrack.solve import (
     FrameResiduals,
     euler_from_rotation,
@@ -32,14 +29,9 @@ from monotrack.solve._scenario import (
 )
 from monotrack.transforms import rvec_tvec_from_pose3
 
-LEG = Path(__file__).resolve().parents[1] / "data" / "models" / "leg" / "model.json"
+# an ideal centred camera (fx = fy, principal point at the image centre), not conftest.CAMERA
 CAMERA = Camera(640, 480, 800.0, 800.0, 320.0, 240.0)
 X, Q = gtsam.symbol("x", 0), gtsam.symbol("q", 0)
-
-
-@pytest.fixture(scope="module")
-def leg():
-    return load_model(LEG)
 
 
 def leg_frame(model, seed, sigma_px=1.0, n_points=60, n_edges=8):
@@ -65,11 +57,11 @@ def block_diag_2x2(W):
     return out
 
 
-def test_marginals_equal_papers_pseudo_inverse_isotropic(leg):
+def test_marginals_equal_papers_pseudo_inverse_isotropic(leg_model):
     """The paper's S = J+ W J+^T with W = s² I (its unweighted criterion) equals Marginals."""
-    sc, pm, em, rng = leg_frame(leg, 0)
+    sc, pm, em, rng = leg_frame(leg_model, 0)
     pose, q = perturb(sc.cam_T_model, sc.dofs, rng)
-    res = FrameResiduals(leg, CAMERA, pack_matches(leg, pm, em), 1.0)
+    res = FrameResiduals(leg_model, CAMERA, pack_matches(leg_model, pm, em), 1.0)
     s = 2.5e-3  # metres, one sigma for every plane distance
     res.set_whitening(np.broadcast_to(np.eye(2) / s, (res.n_obs, 2, 2)))
     graph = gtsam.NonlinearFactorGraph()
@@ -86,13 +78,13 @@ def test_marginals_equal_papers_pseudo_inverse_isotropic(leg):
     assert_cov_close(S_gtsam, S_paper, TOL["solve_covariance_rel"])
 
 
-def test_localize_covariance_equals_papers_formula_with_its_w(leg):
+def test_localize_covariance_equals_papers_formula_with_its_w(leg_model):
     """localize's covariance is J+ W J+^T with W the block-diagonal residual covariance at the
     solution and J+ the pseudo-inverse of the weighted problem, (Jᵀ W⁻¹ J)⁻¹ Jᵀ W⁻¹ (the
     estimator's own linear map from residuals to the correction)."""
-    sc, pm, em, rng = leg_frame(leg, 1)
-    loc = localize(leg, CAMERA, pm, em, *perturb(sc.cam_T_model, sc.dofs, rng), sigma_px=1.0)
-    res = FrameResiduals(leg, CAMERA, pack_matches(leg, pm, em), 1.0)
+    sc, pm, em, rng = leg_frame(leg_model, 1)
+    loc = localize(leg_model, CAMERA, pm, em, *perturb(sc.cam_T_model, sc.dofs, rng), sigma_px=1.0)
+    res = FrameResiduals(leg_model, CAMERA, pack_matches(leg_model, pm, em), 1.0)
     W = block_diag_2x2(res.residual_covariances(loc.cam_T_model, loc.dofs))
     _, H = res.residuals_jacobian(loc.cam_T_model.matrix(), loc.dofs)
     J = H.reshape(-1, 9)
@@ -160,20 +152,20 @@ def test_rvec_tvec_jacobian_matches_central_differences(seed):
                                atol=TOL["jacobian_abs"])
 
 
-def test_nees_is_calibrated_monte_carlo(leg):
+def test_nees_is_calibrated_monte_carlo(leg_model):
     """Issue 4: 200 trials, known sigma_px, the leg, 60 points + 8 edges: the mean NEES of the
     error in the covariance's coordinates lies in its 95 % chi-square interval; likewise after
     conversion to the paper's (alpha, beta, gamma, u, v, w, a) and to (rvec, tvec, a)."""
     n_trials, sigma_px = 200, 1.0
     rng = np.random.default_rng(2024)
-    sc = make_scenario(leg, leg_scenario_pose(), np.array([0.8, 0.1, -0.05]), 60, 8, rng)
+    sc = make_scenario(leg_model, leg_scenario_pose(), np.array([0.8, 0.1, -0.05]), 60, 8, rng)
     truth_paper = paper_parameters(sc.cam_T_model, sc.dofs)
     truth_rt = np.concatenate([*rvec_tvec_from_pose3(sc.cam_T_model), sc.dofs])
     nees = np.zeros((n_trials, 3))
     for i in range(n_trials):
-        pm, em = synthetic_matches(leg, CAMERA, sc, sigma_px, rng)
-        loc = localize(leg, CAMERA, pm, em, *perturb(sc.cam_T_model, sc.dofs, rng, 0.03, 0.03),
-                       sigma_px=sigma_px)
+        pm, em = synthetic_matches(leg_model, CAMERA, sc, sigma_px, rng)
+        loc = localize(leg_model, CAMERA, pm, em,
+                       *perturb(sc.cam_T_model, sc.dofs, rng, 0.03, 0.03), sigma_px=sigma_px)
         assert loc.converged
         e = np.concatenate([loc.cam_T_model.localCoordinates(sc.cam_T_model),
                             sc.dofs - loc.dofs])

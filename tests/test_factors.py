@@ -2,16 +2,12 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import gtsam
 import numpy as np
 import pytest
 
-from conftest import TOL, random_tree_model
-from monotrack.camera import Camera
+from conftest import CAMERA, CAMERA_DIST, TOL, random_tree_model
 from monotrack.errors import InputError
-from monotrack.model import load_model
 from monotrack.solve import EdgeMatch, FrameResiduals, PointMatch, frame_factors
 from monotrack.solve._observations import pack_matches
 from monotrack.solve._scenario import (
@@ -21,16 +17,7 @@ from monotrack.solve._scenario import (
     synthetic_matches,
 )
 
-LEG = Path(__file__).resolve().parents[1] / "data" / "models" / "leg" / "model.json"
-CAMERA = Camera(640, 480, 800.0, 780.0, 322.0, 238.0)
-CAMERA_DIST = Camera(640, 480, 800.0, 780.0, 322.0, 238.0,
-                     np.array([-0.2, 0.05, 1e-3, -2e-3, 0.01]))
 X, Q = gtsam.symbol("x", 0), gtsam.symbol("q", 0)
-
-
-@pytest.fixture(scope="module")
-def leg():
-    return load_model(LEG)
 
 
 def leg_problem(model, camera, seed, n_points=20, n_edges=6, sigma_px=1.0):
@@ -61,9 +48,9 @@ def assert_rel(a, b, rel):
 
 @pytest.mark.parametrize("camera", [CAMERA, CAMERA_DIST], ids=["pinhole", "distorted"])
 @pytest.mark.parametrize("seed", [0, 1])
-def test_whitened_jacobian_matches_central_differences(leg, camera, seed):
-    sc, pm, em, rng = leg_problem(leg, camera, seed)
-    res = FrameResiduals(leg, camera, pack_matches(leg, pm, em), 1.0)
+def test_whitened_jacobian_matches_central_differences(leg_model, camera, seed):
+    sc, pm, em, rng = leg_problem(leg_model, camera, seed)
+    res = FrameResiduals(leg_model, camera, pack_matches(leg_model, pm, em), 1.0)
     pose, q = perturb(sc.cam_T_model, sc.dofs, rng, rot=0.1, trans=0.05, dof=0.2)
     res.linearize_noise(pose, q)
     e, H = res.whitened_jacobian(pose.matrix(), q)
@@ -105,9 +92,9 @@ def test_fast_path_equals_model_reference_path(seed, n_parts):
     assert_rel(H, numeric_jacobian(res.whitened, pose, q), TOL["solve_jacobian_rel"])
 
 
-def test_residuals_are_plane_distances_with_camera_normals(leg):
-    sc, pm, em, rng = leg_problem(leg, CAMERA_DIST, 3)
-    res = FrameResiduals(leg, CAMERA_DIST, pack_matches(leg, pm, em), 1.0)
+def test_residuals_are_plane_distances_with_camera_normals(leg_model):
+    sc, pm, em, rng = leg_problem(leg_model, CAMERA_DIST, 3)
+    res = FrameResiduals(leg_model, CAMERA_DIST, pack_matches(leg_model, pm, em), 1.0)
     n_p = len(pm)
     Np = CAMERA_DIST.point_plane_normals([m.pixel for m in pm])
     Ne = CAMERA_DIST.segment_plane_normals([m.pixel_a for m in em], [m.pixel_b for m in em])
@@ -116,25 +103,25 @@ def test_residuals_are_plane_distances_with_camera_normals(leg):
     np.testing.assert_allclose(res.normals_cam[n_p:, 1], Ne, atol=1e-14)
     pose, q = sc.cam_T_model, sc.dofs
     r = res.residuals(pose.matrix(), q)
-    P = leg.transform_points([leg.part_index(m.part) for m in pm], [m.point_model for m in pm],
-                             pose, q)
+    P = leg_model.transform_points([leg_model.part_index(m.part) for m in pm],
+                                   [m.point_model for m in pm], pose, q)
     np.testing.assert_allclose(r[:n_p], np.einsum("nbj,nj->nb", Np, P), atol=1e-14)
     for j, m in enumerate(em):
-        E = leg.transform_points(m.part, [m.end_model_a, m.end_model_b], pose, q)
+        E = leg_model.transform_points(m.part, [m.end_model_a, m.end_model_b], pose, q)
         np.testing.assert_allclose(r[n_p + j], E @ Ne[j], atol=1e-14)
 
 
-def test_noise_free_residuals_vanish_at_truth(leg):
-    sc, pm, em, _ = leg_problem(leg, CAMERA_DIST, 4, sigma_px=0.0)
-    res = FrameResiduals(leg, CAMERA_DIST, pack_matches(leg, pm, em), 1.0)
+def test_noise_free_residuals_vanish_at_truth(leg_model):
+    sc, pm, em, _ = leg_problem(leg_model, CAMERA_DIST, 4, sigma_px=0.0)
+    res = FrameResiduals(leg_model, CAMERA_DIST, pack_matches(leg_model, pm, em), 1.0)
     assert np.abs(res.residuals(sc.cam_T_model.matrix(), sc.dofs)).max() < 1e-12
 
 
 @pytest.mark.parametrize("camera", [CAMERA, CAMERA_DIST], ids=["pinhole", "distorted"])
-def test_residual_pixel_jacobian_matches_central_differences(leg, camera):
+def test_residual_pixel_jacobian_matches_central_differences(leg_model, camera):
     """d(residual)/d(pixel) through the camera's own normal functions, numerically."""
-    sc, pm, em, rng = leg_problem(leg, camera, 5)
-    res = FrameResiduals(leg, camera, pack_matches(leg, pm, em), 1.0)
+    sc, pm, em, rng = leg_problem(leg_model, camera, 5)
+    res = FrameResiduals(leg_model, camera, pack_matches(leg_model, pm, em), 1.0)
     pose, q = perturb(sc.cam_T_model, sc.dofs, rng)
     P = res.points_cam(pose.matrix(), q)
     n_p = len(pm)
@@ -160,12 +147,12 @@ def test_residual_pixel_jacobian_matches_central_differences(leg, camera):
                                        atol=1e-12)
 
 
-def test_point_sigmas_follow_depth_over_focal(leg):
+def test_point_sigmas_follow_depth_over_focal(leg_model):
     """Without distortion a point's residual sigma is sigma_px · z / (f · sqrt(1 + y²)) at a
     pose where the point lies on its planes (METHOD.md §4), and the two are uncorrelated."""
-    sc, pm, em, _ = leg_problem(leg, CAMERA, 6, sigma_px=0.0)
+    sc, pm, em, _ = leg_problem(leg_model, CAMERA, 6, sigma_px=0.0)
     sigma = 1.5
-    res = FrameResiduals(leg, CAMERA, pack_matches(leg, pm, []), sigma)
+    res = FrameResiduals(leg_model, CAMERA, pack_matches(leg_model, pm, []), sigma)
     W = res.residual_covariances(sc.cam_T_model, sc.dofs)
     P = res.points_cam(sc.cam_T_model.matrix(), sc.dofs)
     x, y = P[:, 0] / P[:, 2], P[:, 1] / P[:, 2]
@@ -176,9 +163,9 @@ def test_point_sigmas_follow_depth_over_focal(leg):
     np.testing.assert_allclose(W[:, 0, 1], 0.0, atol=1e-20)
 
 
-def test_whitening_inverts_the_residual_covariance(leg):
-    sc, pm, em, _ = leg_problem(leg, CAMERA_DIST, 7)
-    res = FrameResiduals(leg, CAMERA_DIST, pack_matches(leg, pm, em), 0.8)
+def test_whitening_inverts_the_residual_covariance(leg_model):
+    sc, pm, em, _ = leg_problem(leg_model, CAMERA_DIST, 7)
+    res = FrameResiduals(leg_model, CAMERA_DIST, pack_matches(leg_model, pm, em), 0.8)
     res.linearize_noise(sc.cam_T_model, sc.dofs)
     W = res.residual_covariances(sc.cam_T_model, sc.dofs)
     L = res.whitening
@@ -187,13 +174,13 @@ def test_whitening_inverts_the_residual_covariance(leg):
     assert np.all(L[:, 0, 1] == 0.0)
 
 
-def test_weights_scale_each_observation(leg):
-    sc, pm, em, rng = leg_problem(leg, CAMERA, 8)
-    packed = pack_matches(leg, pm, em)
+def test_weights_scale_each_observation(leg_model):
+    sc, pm, em, rng = leg_problem(leg_model, CAMERA, 8)
+    packed = pack_matches(leg_model, pm, em)
     w = rng.uniform(0, 2, packed.n_observations)
     w[3] = 0.0
-    a = FrameResiduals(leg, CAMERA, packed, 1.0)
-    b = FrameResiduals(leg, CAMERA, packed, 1.0, weights=w)
+    a = FrameResiduals(leg_model, CAMERA, packed, 1.0)
+    b = FrameResiduals(leg_model, CAMERA, packed, 1.0, weights=w)
     pose, q = perturb(sc.cam_T_model, sc.dofs, rng)
     a.linearize_noise(pose, q)
     b.linearize_noise(pose, q)
@@ -204,17 +191,17 @@ def test_weights_scale_each_observation(leg):
     np.testing.assert_allclose(Hb, s[:, None] * Ha, rtol=1e-12, atol=1e-12)
 
 
-def test_gtsam_factor_error_and_jacobians(leg):
-    sc, pm, em, rng = leg_problem(leg, CAMERA, 9)
+def test_gtsam_factor_error_and_jacobians(leg_model):
+    sc, pm, em, rng = leg_problem(leg_model, CAMERA, 9)
     pose, q = perturb(sc.cam_T_model, sc.dofs, rng)
-    factors = frame_factors(leg, CAMERA, pm, em, X, Q, sigma_px=1.3, cam_T_model=pose, dofs=q)
+    factors = frame_factors(leg_model, CAMERA, pm, em, X, Q, sigma_px=1.3, cam_T_model=pose, dofs=q)
     assert len(factors) == 1
     f = factors[0]
     assert list(f.keys()) == [X, Q]
     values = gtsam.Values()
     values.insert(X, pose)
     values.insert(Q, q)
-    res = FrameResiduals(leg, CAMERA, pack_matches(leg, pm, em), 1.3)
+    res = FrameResiduals(leg_model, CAMERA, pack_matches(leg_model, pm, em), 1.3)
     res.linearize_noise(pose, q)
     e, H = res.whitened_jacobian(pose.matrix(), q)
     np.testing.assert_allclose(f.unwhitenedError(values), e, atol=1e-12)
@@ -224,15 +211,15 @@ def test_gtsam_factor_error_and_jacobians(leg):
     np.testing.assert_allclose(b, -e, atol=1e-12)
 
 
-def test_factor_linearises_noise_at_first_evaluation(leg):
-    sc, pm, em, rng = leg_problem(leg, CAMERA, 10)
+def test_factor_linearises_noise_at_first_evaluation(leg_model):
+    sc, pm, em, rng = leg_problem(leg_model, CAMERA, 10)
     pose, q = perturb(sc.cam_T_model, sc.dofs, rng)
-    lazy = frame_factors(leg, CAMERA, pm, em, X, Q)[0]
+    lazy = frame_factors(leg_model, CAMERA, pm, em, X, Q)[0]
     values = gtsam.Values()
     values.insert(X, pose)
     values.insert(Q, q)
     first = lazy.unwhitenedError(values)
-    eager = frame_factors(leg, CAMERA, pm, em, X, Q, cam_T_model=pose, dofs=q)[0]
+    eager = frame_factors(leg_model, CAMERA, pm, em, X, Q, cam_T_model=pose, dofs=q)[0]
     np.testing.assert_allclose(first, eager.unwhitenedError(values), atol=1e-12)
     moved = gtsam.Values()
     moved.insert(X, sc.cam_T_model)
@@ -258,8 +245,8 @@ def test_rigid_model_factor_has_only_the_pose_key():
     assert A.shape == (12, 6)
 
 
-def test_no_observations_give_no_factor(leg):
-    assert frame_factors(leg, CAMERA, (), (), X, Q) == []
+def test_no_observations_give_no_factor(leg_model):
+    assert frame_factors(leg_model, CAMERA, (), (), X, Q) == []
 
 
 @pytest.mark.parametrize("make, match", [
@@ -274,32 +261,32 @@ def test_no_observations_give_no_factor(leg):
      r"edge_matches\[0\]\.end_model_b"),
     (lambda: (["not a match"], []), r"point_matches\[0\]: expected a PointMatch"),
 ])
-def test_bad_observations_name_the_field(leg, make, match):
+def test_bad_observations_name_the_field(leg_model, make, match):
     pm, em = make()
     with pytest.raises(InputError, match=match):
-        frame_factors(leg, CAMERA, pm, em, X, Q)
+        frame_factors(leg_model, CAMERA, pm, em, X, Q)
 
 
 @pytest.mark.parametrize("sigma", [0.0, -1.0, np.inf, "a"])
-def test_bad_sigma(leg, sigma):
+def test_bad_sigma(leg_model, sigma):
     pm = [PointMatch("thigh", np.zeros(3), np.zeros(2))]
     with pytest.raises(InputError, match="sigma_px"):
-        frame_factors(leg, CAMERA, pm, (), X, Q, sigma_px=sigma)
+        frame_factors(leg_model, CAMERA, pm, (), X, Q, sigma_px=sigma)
 
 
-def test_bad_weights(leg):
+def test_bad_weights(leg_model):
     pm = [PointMatch("thigh", np.zeros(3), np.zeros(2))] * 3
     with pytest.raises(InputError, match="weights"):
-        frame_factors(leg, CAMERA, pm, (), X, Q, weights=[1.0, 1.0])
+        frame_factors(leg_model, CAMERA, pm, (), X, Q, weights=[1.0, 1.0])
     with pytest.raises(InputError, match="weights"):
-        frame_factors(leg, CAMERA, pm, (), X, Q, weights=[1.0, -1.0, 1.0])
+        frame_factors(leg_model, CAMERA, pm, (), X, Q, weights=[1.0, -1.0, 1.0])
 
 
-def test_from_matches_validates_and_equals_the_packed_form(leg):
-    sc, pm, em, _ = leg_problem(leg, CAMERA, 12)
-    a = FrameResiduals.from_matches(leg, CAMERA, pm, em, 1.2)
-    b = FrameResiduals(leg, CAMERA, pack_matches(leg, pm, em), 1.2)
+def test_from_matches_validates_and_equals_the_packed_form(leg_model):
+    sc, pm, em, _ = leg_problem(leg_model, CAMERA, 12)
+    a = FrameResiduals.from_matches(leg_model, CAMERA, pm, em, 1.2)
+    b = FrameResiduals(leg_model, CAMERA, pack_matches(leg_model, pm, em), 1.2)
     T = sc.cam_T_model.matrix()
     np.testing.assert_array_equal(a.residuals(T, sc.dofs), b.residuals(T, sc.dofs))
     with pytest.raises(InputError, match="sigma_px"):
-        FrameResiduals.from_matches(leg, CAMERA, pm, em, -1.0)
+        FrameResiduals.from_matches(leg_model, CAMERA, pm, em, -1.0)

@@ -2,16 +2,12 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import gtsam
 import numpy as np
 import pytest
 
-from conftest import TOL
-from monotrack.camera import Camera
+from conftest import CAMERA, CAMERA_DIST, TOL
 from monotrack.errors import InputError
-from monotrack.model import load_model
 from monotrack.solve import FrameResiduals
 from monotrack.solve._scenario import leg_scenario_pose, make_scenario, synthetic_matches
 from monotrack.track._landmarks import (
@@ -20,16 +16,6 @@ from monotrack.track._landmarks import (
     landmark_frame_factor,
     tangent_bases,
 )
-
-LEG = Path(__file__).resolve().parents[1] / "data" / "models" / "leg" / "model.json"
-CAMERA = Camera(640, 480, 800.0, 780.0, 322.0, 238.0)
-CAMERA_DIST = Camera(640, 480, 800.0, 780.0, 322.0, 238.0,
-                     np.array([-0.2, 0.05, 1e-3, -2e-3, 0.01]))
-
-
-@pytest.fixture(scope="module")
-def leg():
-    return load_model(LEG)
 
 
 def problem(model, camera, seed, n_points=12, n_edges=5):
@@ -59,10 +45,10 @@ def test_tangent_bases_are_orthonormal_and_orthogonal_to_the_normals():
 
 
 @pytest.mark.parametrize("camera", [CAMERA, CAMERA_DIST], ids=["pinhole", "distorted"])
-def test_at_zero_displacement_the_residuals_are_the_filtering_ones(leg, camera):
+def test_at_zero_displacement_the_residuals_are_the_filtering_ones(leg_model, camera):
     """Twin: with l = 0 the factor is the fixed-point interpretation-plane factor."""
-    sc, pm, em, err, _ = problem(leg, camera, 1)
-    fr = FrameResiduals.from_matches(leg, camera, pm, em, 0.5)
+    sc, pm, em, err, _ = problem(leg_model, camera, 1)
+    fr = FrameResiduals.from_matches(leg_model, camera, pm, em, 0.5)
     T, q = sc.cam_T_model.matrix(), sc.dofs
     fr.linearize_noise(T, q)
     e_ref, H_ref = fr.whitened_jacobian(T, q)
@@ -73,8 +59,8 @@ def test_at_zero_displacement_the_residuals_are_the_filtering_ones(leg, camera):
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_jacobians_match_central_differences_on_the_manifold(leg, seed):
-    sc, pm, em, err, rng = problem(leg, CAMERA_DIST, seed)
+def test_jacobians_match_central_differences_on_the_manifold(leg_model, seed):
+    sc, pm, em, err, rng = problem(leg_model, CAMERA_DIST, seed)
     pose = sc.cam_T_model.retract(rng.normal(0, 0.01, 6))
     q = sc.dofs + rng.normal(0, 0.02, 3)
     uv = rng.normal(0, 0.003, (len(pm), 2))
@@ -101,9 +87,9 @@ def test_jacobians_match_central_differences_on_the_manifold(leg, seed):
             assert np.abs(col - expect).max() <= TOL["solve_jacobian_rel"] * np.abs(H_num).max()
 
 
-def test_custom_factor_blocks_follow_the_keys(leg):
+def test_custom_factor_blocks_follow_the_keys(leg_model):
     """Through GTSAM: linearize() gives the analytic blocks under the right keys."""
-    sc, pm, em, err, rng = problem(leg, CAMERA, 3, n_points=4, n_edges=2)
+    sc, pm, em, err, rng = problem(leg_model, CAMERA, 3, n_points=4, n_edges=2)
     ids = [7, 3, 11, 5]
     f = landmark_frame_factor(err, 12, ids)
     X, Q = gtsam.symbol("x", 12), gtsam.symbol("q", 12)
@@ -151,15 +137,15 @@ def test_block_tridiagonal_marginals_equal_the_dense_inverse():
         assert np.abs(G[i] - ref).max() <= TOL["solve_same_rel"] * np.abs(ref).max()
 
 
-def small_sequence(leg, seed=5, n_frames=8):
+def small_sequence(leg_model, seed=5, n_frames=8):
     """A landmark smoothing graph: 8 frames, 10 landmarks each seen by a few frames, limbs,
     motion factors, priors; values perturbed from the truth."""
     from monotrack.solve.motion import Q as Qk, V, X as Xk, motion_factor
 
     rng = np.random.default_rng(seed)
-    k = leg.n_dofs
+    k = leg_model.n_dofs
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
-    sc, pm, em, _, _ = problem(leg, CAMERA, 6, n_points=10, n_edges=4)
+    sc, pm, em, _, _ = problem(leg_model, CAMERA, 6, n_points=10, n_edges=4)
     lm_ids = list(range(len(pm)))
     for f in range(n_frames):
         pose = sc.cam_T_model.retract(rng.normal(0, 0.01, 6))
@@ -171,7 +157,8 @@ def small_sequence(leg, seed=5, n_frames=8):
             graph.add(motion_factor(f - 1, f, k, 1 / 60, np.full(6 + k, 1.0)))
         # each frame sees a sliding subset of the landmarks (coupling frames 4 apart too)
         sel = [o for o in lm_ids if o % 4 in (f % 4, (f + 1) % 4)]
-        err = LandmarkFrameError(leg, CAMERA, np.array([leg.part_index(pm[o].part) for o in sel]),
+        err = LandmarkFrameError(leg_model, CAMERA,
+                                 np.array([leg_model.part_index(pm[o].part) for o in sel]),
                                  sc.points_model[sel], tangent_bases(rng.normal(size=(len(sel), 3))),
                                  np.array([pm[o].pixel for o in sel]), em, 0.5, pose, q)
         graph.add(landmark_frame_factor(err, f, sel))
@@ -184,13 +171,13 @@ def small_sequence(leg, seed=5, n_frames=8):
     return graph, values, list(range(n_frames)), k, [L(j) for j in lm_ids]
 
 
-def test_frame_covariances_equal_gtsam_marginals(leg):
+def test_frame_covariances_equal_gtsam_marginals(leg_model):
     """Twin: the banded Schur-complement covariances vs gtsam.Marginals on a small sequence."""
     from monotrack.solve.motion import Q as Qk, V, X as Xk
     from monotrack.track._estimator import _joint_covariance
     from monotrack.track._landmarks import frame_covariances
 
-    graph, values, frames, k, lm_keys = small_sequence(leg)
+    graph, values, frames, k, lm_keys = small_sequence(leg_model)
     covs = frame_covariances(graph, values, frames, k, lm_keys)
     marg = gtsam.Marginals(graph, values)
     for f in frames:
@@ -199,12 +186,12 @@ def test_frame_covariances_equal_gtsam_marginals(leg):
 
 
 @pytest.mark.parametrize("seed", [5, 6])
-def test_schur_levenberg_marquardt_reaches_gtsams_optimum(leg, seed):
+def test_schur_levenberg_marquardt_reaches_gtsams_optimum(leg_model, seed):
     """Twin: our Schur-complement LM and gtsam.LevenbergMarquardtOptimizer, same start."""
     from monotrack.solve.motion import Q as Qk, X as Xk
     from monotrack.track._landmarks import frame_covariances, schur_levenberg_marquardt
 
-    graph, values, frames, k, lm_keys = small_sequence(leg, seed)
+    graph, values, frames, k, lm_keys = small_sequence(leg_model, seed)
     params = gtsam.LevenbergMarquardtParams()
     params.setRelativeErrorTol(1e-10)
     params.setAbsoluteErrorTol(1e-12)

@@ -2,18 +2,16 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import cv2
 import gtsam
 import numpy as np
 import pytest
 import trimesh
 
-from conftest import TOL
+from conftest import CAMERA_DIST, TOL
 from monotrack.camera import Camera
 from monotrack.errors import InputError
-from monotrack.model import ArticulatedModel, Part, load_model
+from monotrack.model import ArticulatedModel, Part
 from monotrack.solve import (
     FrameResiduals,
     PointMatch,
@@ -39,16 +37,9 @@ from monotrack.solve._scenario import (
     synthetic_matches,
 )
 
-LEG = Path(__file__).resolve().parents[1] / "data" / "models" / "leg" / "model.json"
+# an ideal centred camera (fx = fy, principal point at the image centre), not conftest.CAMERA
 CAMERA = Camera(640, 480, 800.0, 800.0, 320.0, 240.0)
-CAMERA_DIST = Camera(640, 480, 800.0, 780.0, 322.0, 238.0,
-                     np.array([-0.2, 0.05, 1e-3, -2e-3, 0.01]))
 TRUE_DOFS = np.array([0.8, 0.1, -0.05])
-
-
-@pytest.fixture(scope="module")
-def leg():
-    return load_model(LEG)
 
 
 def pose_error(est: gtsam.Pose3, truth: gtsam.Pose3) -> tuple[float, float]:
@@ -66,45 +57,47 @@ def leg_frame(model, camera, seed, sigma_px, n_points=60, n_edges=8):
 
 
 @pytest.mark.parametrize("camera", [CAMERA, CAMERA_DIST], ids=["pinhole", "distorted"])
-def test_noise_free_recovers_truth(leg, camera):
-    sc, pm, em, rng = leg_frame(leg, camera, 0, 0.0)
+def test_noise_free_recovers_truth(leg_model, camera):
+    sc, pm, em, rng = leg_frame(leg_model, camera, 0, 0.0)
     pose0, q0 = perturb(sc.cam_T_model, sc.dofs, rng, rot=0.05, trans=0.05, dof=0.1)
-    loc = localize(leg, camera, pm, em, pose0, q0, sigma_px=1.0)
+    loc = localize(leg_model, camera, pm, em, pose0, q0, sigma_px=1.0)
     rot, trans = pose_error(loc.cam_T_model, sc.cam_T_model)
     assert rot < TOL["solve_noise_free_abs"] and trans < TOL["solve_noise_free_abs"]
     np.testing.assert_allclose(loc.dofs, sc.dofs, atol=TOL["solve_noise_free_abs"])
     assert loc.converged
     assert loc.covariance.shape == (9, 9)
-    assert loc.parameter_names[6:] == leg.dof_names
+    assert loc.parameter_names[6:] == leg_model.dof_names
     assert np.abs(loc.point_residuals_px).max() < 1e-5
     assert np.abs(loc.edge_residuals_px).max() < 1e-5
     assert np.abs(loc.point_residuals_m).max() < 1e-8
     assert loc.cost < 1e-10
 
 
-def test_edges_only_and_points_only(leg):
-    sc, pm, em, rng = leg_frame(leg, CAMERA, 1, 0.0, n_points=30, n_edges=12)
+def test_edges_only_and_points_only(leg_model):
+    sc, pm, em, rng = leg_frame(leg_model, CAMERA, 1, 0.0, n_points=30, n_edges=12)
     pose0, q0 = perturb(sc.cam_T_model, sc.dofs, rng, rot=0.02, trans=0.02, dof=0.05)
-    loc = localize(leg, CAMERA, pm, (), pose0, q0)
+    loc = localize(leg_model, CAMERA, pm, (), pose0, q0)
     assert pose_error(loc.cam_T_model, sc.cam_T_model)[1] < 1e-8
     # edges alone: 12 edges x 2 = 24 constraints; the shank's axial rotation is seen only if
     # the model edges are not on its axis of symmetry, which random vertex pairs are not
-    loc = localize(leg, CAMERA, (), em, pose0, q0)
+    loc = localize(leg_model, CAMERA, (), em, pose0, q0)
     assert pose_error(loc.cam_T_model, sc.cam_T_model)[1] < 1e-6
     np.testing.assert_allclose(loc.dofs, sc.dofs, atol=1e-6)
     assert loc.point_residuals_m.shape == (0, 2) and loc.edge_residuals_m.shape == (12, 2)
 
 
-def test_pixel_residuals_match_projection(leg):
-    sc, pm, em, rng = leg_frame(leg, CAMERA, 2, 1.0)
-    loc = localize(leg, CAMERA, pm, em, *perturb(sc.cam_T_model, sc.dofs, rng))
-    P = np.array([leg.transform_points(m.part, m.point_model[None], loc.cam_T_model, loc.dofs)[0]
+def test_pixel_residuals_match_projection(leg_model):
+    sc, pm, em, rng = leg_frame(leg_model, CAMERA, 2, 1.0)
+    loc = localize(leg_model, CAMERA, pm, em, *perturb(sc.cam_T_model, sc.dofs, rng))
+    P = np.array([leg_model.transform_points(m.part, m.point_model[None], loc.cam_T_model,
+                                             loc.dofs)[0]
                   for m in pm])
     px, _ = CAMERA.project(P)
     np.testing.assert_allclose(loc.point_residuals_px, px - [m.pixel for m in pm], atol=1e-9)
     # an edge's pixel residual is its metric residual scaled by f / z, to first order
     for j, m in enumerate(em):
-        E = leg.transform_points(m.part, [m.end_model_a, m.end_model_b], loc.cam_T_model, loc.dofs)
+        E = leg_model.transform_points(m.part, [m.end_model_a, m.end_model_b], loc.cam_T_model,
+                                       loc.dofs)
         a, b = m.pixel_a, m.pixel_b
         d = b - a
         for i in range(2):
@@ -115,11 +108,11 @@ def test_pixel_residuals_match_projection(leg):
         assert np.all(np.abs(ratio / 800.0 - 1) < 0.2)
 
 
-def test_same_minimum_as_the_papers_plain_lm(leg):
-    sc, pm, em, rng = leg_frame(leg, CAMERA, 3, 1.0)
+def test_same_minimum_as_the_papers_plain_lm(leg_model):
+    sc, pm, em, rng = leg_frame(leg_model, CAMERA, 3, 1.0)
     pose0, q0 = perturb(sc.cam_T_model, sc.dofs, rng)
-    loc = localize(leg, CAMERA, pm, em, pose0, q0, outer_rtol=1e-8, max_outer=20)
-    res = FrameResiduals(leg, CAMERA, pack_matches(leg, pm, em), 1.0)
+    loc = localize(leg_model, CAMERA, pm, em, pose0, q0, outer_rtol=1e-8, max_outer=20)
+    res = FrameResiduals(leg_model, CAMERA, pack_matches(leg_model, pm, em), 1.0)
     assert loc.converged
     res.linearize_noise(loc.cam_T_model, loc.dofs)  # the noise localize converged with
     pose, q, _, cost = plain_lm(res, pose0, q0, rtol=1e-14)
@@ -189,16 +182,16 @@ def test_irls_weights_equal_gtsams_m_estimators(robust):
 
 
 @pytest.mark.parametrize("robust", ["huber", "cauchy", "tukey"])
-def test_robust_losses_reject_outliers(leg, robust):
-    sc, pm, em, rng = leg_frame(leg, CAMERA, 6, 1.0)
+def test_robust_losses_reject_outliers(leg_model, robust):
+    sc, pm, em, rng = leg_frame(leg_model, CAMERA, 6, 1.0)
     bad = rng.choice(len(pm), 12, replace=False)
     angle = rng.uniform(0, 2 * np.pi, len(pm))
     offset = rng.uniform(20, 40, (len(pm), 1)) * np.column_stack([np.cos(angle), np.sin(angle)])
     pm = [PointMatch(m.part, m.point_model, m.pixel + (offset[i] if i in bad else 0))
           for i, m in enumerate(pm)]
     pose0, q0 = perturb(sc.cam_T_model, sc.dofs, rng, rot=0.02, trans=0.02, dof=0.05)
-    plain = localize(leg, CAMERA, pm, em, pose0, q0)
-    loc = localize(leg, CAMERA, pm, em, pose0, q0, robust=robust)
+    plain = localize(leg_model, CAMERA, pm, em, pose0, q0)
+    loc = localize(leg_model, CAMERA, pm, em, pose0, q0, robust=robust)
     err_plain = np.concatenate([plain.cam_T_model.localCoordinates(sc.cam_T_model),
                                 sc.dofs - plain.dofs])
     err = np.concatenate([loc.cam_T_model.localCoordinates(sc.cam_T_model), sc.dofs - loc.dofs])
@@ -211,26 +204,26 @@ def test_robust_losses_reject_outliers(leg, robust):
     assert loc.outer_iterations > 1
 
 
-def test_too_few_constraints_is_a_clear_error(leg):
-    sc, pm, em, rng = leg_frame(leg, CAMERA, 7, 0.0)
+def test_too_few_constraints_is_a_clear_error(leg_model):
+    sc, pm, em, rng = leg_frame(leg_model, CAMERA, 7, 0.0)
     with pytest.raises(UnderconstrainedError, match=r"3 observations and 0 priors give 6 "
                                                     r"constraints for 9 unknowns"):
-        localize(leg, CAMERA, pm[:3], (), sc.cam_T_model, sc.dofs)
+        localize(leg_model, CAMERA, pm[:3], (), sc.cam_T_model, sc.dofs)
     with pytest.raises(UnderconstrainedError, match="no observations"):
-        localize(leg, CAMERA, (), (), sc.cam_T_model, sc.dofs)
+        localize(leg_model, CAMERA, (), (), sc.cam_T_model, sc.dofs)
 
 
-def test_unobserved_dofs_are_named_and_priors_fix_them(leg):
-    sc, pm, em, rng = leg_frame(leg, CAMERA, 8, 0.5)
+def test_unobserved_dofs_are_named_and_priors_fix_them(leg_model):
+    sc, pm, em, rng = leg_frame(leg_model, CAMERA, 8, 0.5)
     thigh = [m for m in pm if m.part == "thigh"]
     with pytest.raises(UnderconstrainedError, match="knee_flexion, knee_internal_rotation, "
                                                     "knee_varus_valgus"):
-        localize(leg, CAMERA, thigh, (), sc.cam_T_model, sc.dofs)
-    loc = localize(leg, CAMERA, thigh, (), sc.cam_T_model, sc.dofs, priors="limits")
-    lo, hi = leg.dof_limits.T
+        localize(leg_model, CAMERA, thigh, (), sc.cam_T_model, sc.dofs)
+    loc = localize(leg_model, CAMERA, thigh, (), sc.cam_T_model, sc.dofs, priors="limits")
+    lo, hi = leg_model.dof_limits.T
     np.testing.assert_allclose(loc.dofs, 0.5 * (lo + hi), atol=1e-9)  # only the priors see them
     np.testing.assert_allclose(np.sqrt(np.diag(loc.covariance))[6:], 0.5 * (hi - lo), rtol=1e-9)
-    loc = localize(leg, CAMERA, thigh, (), sc.cam_T_model, sc.dofs,
+    loc = localize(leg_model, CAMERA, thigh, (), sc.cam_T_model, sc.dofs,
                    priors={"knee_flexion": (0.8, 0.1), "knee_internal_rotation": "limits",
                            "knee_varus_valgus": (0.0, 0.2)})
     np.testing.assert_allclose(loc.dofs, [0.8, 0.0, 0.0], atol=1e-9)
@@ -259,12 +252,12 @@ def test_degenerate_geometry_is_a_clear_error():
     ({"priors": "gaussian"}, "priors"),
     ({"sigma_px": 0.0}, "sigma_px"),
 ])
-def test_bad_arguments(leg, kwargs, match):
-    sc, pm, em, rng = leg_frame(leg, CAMERA, 9, 1.0, n_points=10, n_edges=2)
+def test_bad_arguments(leg_model, kwargs, match):
+    sc, pm, em, rng = leg_frame(leg_model, CAMERA, 9, 1.0, n_points=10, n_edges=2)
     args = {"cam_T_model0": sc.cam_T_model, "dofs0": sc.dofs}
     args.update(kwargs)
     with pytest.raises(InputError, match=match):
-        localize(leg, CAMERA, pm, em, **args)
+        localize(leg_model, CAMERA, pm, em, **args)
 
 
 def test_localize_is_exported_at_top_level():
@@ -276,17 +269,17 @@ def test_localize_is_exported_at_top_level():
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 @pytest.mark.parametrize("priors", [None, "limits", {"knee_flexion": (0.5, 0.2)}])
-def test_outer_loops_gauss_newton_step_equals_gtsams(leg, seed, priors):
+def test_outer_loops_gauss_newton_step_equals_gtsams(leg_model, seed, priors):
     """localize's outer loop takes the Gauss-Newton step from the factor's Jacobian in NumPy:
     it equals GTSAM's ``graph.linearize(values).optimize()``, the cost ``graph.error`` and the
     predicted decrease ``2 (lin.error(0) - lin.error(step))``, with weights and priors."""
-    sc, pm, em, rng = leg_frame(leg, CAMERA_DIST, seed, 1.0)
+    sc, pm, em, rng = leg_frame(leg_model, CAMERA_DIST, seed, 1.0)
     pose, q = perturb(sc.cam_T_model, sc.dofs, rng, rot=0.02, trans=0.02, dof=0.05)
     weights = rng.uniform(0.2, 1.0, len(pm) + len(em))
     graph = gtsam.NonlinearFactorGraph()
-    for f in (frame_factors(leg, CAMERA_DIST, pm, em, POSE_KEY, DOFS_KEY, 1.0, weights,
+    for f in (frame_factors(leg_model, CAMERA_DIST, pm, em, POSE_KEY, DOFS_KEY, 1.0, weights,
                             cam_T_model=sc.cam_T_model, dofs=sc.dofs)
-              + dof_prior_factors(leg, DOFS_KEY, priors)):
+              + dof_prior_factors(leg_model, DOFS_KEY, priors)):
         graph.add(f)
     values = gtsam.Values()
     values.insert(POSE_KEY, pose)
@@ -296,10 +289,10 @@ def test_outer_loops_gauss_newton_step_equals_gtsams(leg, seed, priors):
     want_step = np.concatenate([want.at(POSE_KEY), want.at(DOFS_KEY)])
     want_step2 = 2.0 * (lin.error(gtsam.VectorValues.Zero(want)) - lin.error(want))
 
-    res = FrameResiduals(leg, CAMERA_DIST, pack_matches(leg, pm, em), 1.0, weights)
+    res = FrameResiduals(leg_model, CAMERA_DIST, pack_matches(leg_model, pm, em), 1.0, weights)
     res.linearize_noise(sc.cam_T_model, sc.dofs)  # as frame_factors(cam_T_model=, dofs=)
     e, H = res.whitened_jacobian(pose.matrix(), q)
-    prior = _NormalPrior(leg.n_dofs, *_resolve_priors(leg, priors))
+    prior = _NormalPrior(leg_model.n_dofs, *_resolve_priors(leg_model, priors))
     step, step2, cost = _gauss_newton_step(e, H, prior, q)
     np.testing.assert_allclose(step, want_step, rtol=0,
                                atol=TOL["solve_same_rel"] * np.abs(want_step).max())

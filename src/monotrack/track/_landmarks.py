@@ -28,6 +28,7 @@ the filtering factors are at the prediction).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import gtsam
 import numpy as np
@@ -411,6 +412,31 @@ def landmark_frame_factor(error: LandmarkFrameError, frame: int, landmark_ids) -
                               error)
 
 
+class _Landmark(NamedTuple):
+    """One texture point (landmark) of the smoothing: where and when the filter took it.
+
+    Attributes
+    ----------
+    part : int
+        Index of the part the point lies on (``model.part_index``).
+    point_model : ndarray, shape (3,)
+        Rest-frame position on the part's surface where the filter put it (``p0``), metres.
+    normal_model : ndarray, shape (3,)
+        Surface normal there, rest frame (need not be unit).
+    born : int
+        Frame the point was taken at.
+    birth_pixel : ndarray, shape (2,), or None
+        Its projection at the filter's estimate of frame ``born`` (the template's centre), px;
+        None when unknown (then no birth observation is added).
+    """
+
+    part: int
+    point_model: np.ndarray
+    normal_model: np.ndarray
+    born: int
+    birth_pixel: np.ndarray | None
+
+
 @dataclass
 class _Frame:
     frame: int
@@ -439,7 +465,8 @@ def smooth_with_landmarks(model: ArticulatedModel, camera: Camera, frames: list[
     accel_sigma : ndarray, shape (6 + k,)
     sigma_px : float
     landmarks : dict
-        ``id -> (part, p0 (3,), normal (3,), born, birth_pixel (2,) or None)``.
+        ``id -> _Landmark``, or a tuple in its field order
+        ``(part, point_model (3,), normal_model (3,), born, birth_pixel (2,) or None)``.
     mode : {"batch", "fixed-lag"}
     lag : int, optional
         Fixed-lag window, frames.
@@ -455,15 +482,16 @@ def smooth_with_landmarks(model: ArticulatedModel, camera: Camera, frames: list[
     """
     k = model.n_dofs
     dims = [6] + ([k] if k else []) + [6 + k]
+    landmarks = {j: _Landmark._make(lm) for j, lm in landmarks.items()}
     ids = np.array(sorted(landmarks), dtype=np.int64)
-    parts = np.array([landmarks[j][0] for j in ids], int)
-    p0 = np.array([landmarks[j][1] for j in ids], float).reshape(-1, 3)
-    bases = tangent_bases(np.array([landmarks[j][2] for j in ids], float).reshape(-1, 3))
+    parts = np.array([landmarks[j].part for j in ids], int)
+    p0 = np.array([landmarks[j].point_model for j in ids], float).reshape(-1, 3)
+    bases = tangent_bases(np.array([landmarks[j].normal_model for j in ids], float).reshape(-1, 3))
     row = {int(j): r for r, j in enumerate(ids)}
     births: dict[int, list[int]] = {}
     for j in ids:
-        if landmarks[j][4] is not None:
-            births.setdefault(int(landmarks[j][3]), []).append(int(j))
+        if landmarks[j].birth_pixel is not None:
+            births.setdefault(int(landmarks[j].born), []).append(int(j))
     lm_noise = gtsam.noiseModel.Isotropic.Sigma(2, LANDMARK_SIGMA)
     seen: set[int] = set()
 
@@ -483,7 +511,7 @@ def smooth_with_landmarks(model: ArticulatedModel, camera: Camera, frames: list[
         pix = [m.pixel for m in fr.points]
         for j in births.get(fr.frame, []):  # the pixels points were born at
             obs_ids.append(j)
-            pix.append(landmarks[j][4])
+            pix.append(landmarks[j].birth_pixel)
         for j in obs_ids:
             if j not in seen:
                 seen.add(j)

@@ -557,7 +557,7 @@ def _smooth_landmarks(model, camera, config, fps, filt, stored, prior, accel, mo
                       progress):
     """:func:`smooth_tracked` with landmark texture points (see monotrack.track._landmarks)."""
     from monotrack.track._estimator import FrameState
-    from monotrack.track._landmarks import _Frame, smooth_with_landmarks
+    from monotrack.track._landmarks import _Frame, _Landmark, smooth_with_landmarks
 
     k = model.n_dofs
     vcols = [c for c in filt.extra if c.startswith("v_")]
@@ -587,5 +587,5 @@ def _smooth_landmarks(model, camera, config, fps, filt, stored, prior, accel, mo
         if bool(ok[0]) and np.all(np.isfinite(pix[0])):
             lm[4] = pix[0]
     return smooth_with_landmarks(model, camera, frames, prior, 1.0 / fps, accel,
-                                 config.sigma_px, {j: tuple(v) for j, v in lms.items()},
+                                 config.sigma_px, {j: _Landmark._make(v) for j, v in lms.items()},
                                  mode=mode, lag=lag, progress=progress)
