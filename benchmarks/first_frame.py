@@ -6,9 +6,10 @@ For each seed, frame 0 of the `monotrack synth` sequence (FFV1; the frame is the
 the sequence length, so one frame is written) is registered by `Tracker.initialize` from the
 true pose and from the operator's pose (init.json), with `TrackerConfig(init_iterations=n)`.
 Prints each run's error about the thigh's long axis and of the three knee DOFs (degrees,
-estimate minus truth), then their RMS over the seeds per start and number of passes. The
-default (8 passes) is the best from the operator's pose on knee flexion and internal rotation;
-the error about the thigh's axis does not depend on it (docs/tracker.md, "The first frame").
+estimate minus truth), then their RMS over the seeds per start and number of passes. Of 1, 2, 3
+and 8 passes, the default 8 is the best from the operator's pose on knee flexion and internal
+rotation; the RMS error about the thigh's axis barely changes with it, though single seeds move
+(docs/tracker.md, "The first frame").
 """
 
 from __future__ import annotations

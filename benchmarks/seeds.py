@@ -13,8 +13,9 @@ points as landmarks. Prints a Markdown table: the initial error's rotation about
 axis and its knee internal-rotation / varus-valgus errors, then the RMSE of knee flexion, internal
 rotation, varus-valgus and root rotation for the filter and the batch, their mean errors about the
 thigh's axis, and whether the tracker targets (flexion <= 1°, internal rotation and
-varus-valgus <= 3°, root rotation <= 1°) hold. Sequences and tracks are kept in ``--work`` and
-reused when present.
+varus-valgus <= 3°, root rotation <= 1°, translation <= 5 mm in x and y and <= 20 mm in depth,
+every frame tracked) hold. Sequences and tracks are kept in ``--work`` and reused when they were
+made with the same synth and tracker settings.
 """
 
 from __future__ import annotations
@@ -24,12 +25,15 @@ import json
 import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
+#: The tracker issue's targets: degrees, then millimetres; and every frame tracked.
 TARGETS = {"knee_flexion": 1.0, "knee_internal_rotation": 3.0, "knee_varus_valgus": 3.0,
-           "root": 1.0}
+           "root": 1.0, "x_mm": 5.0, "y_mm": 5.0, "z_mm": 20.0}
+FRAMES = 600
 
 
 def _axis_error_deg(est_pose, true_pose) -> float:
@@ -46,17 +50,21 @@ def run_seed(seed: int, work: Path, correction: bool) -> dict:
     from monotrack.track import TrackerConfig, smooth_tracked, track_video
 
     seq = work / f"seq{seed}"
-    if not (seq / "truth.csv").exists():
-        write_sequence(SynthConfig(frames=600, fps=60.0, seed=seed, output="ffv1"), seq,
-                       overwrite=True)
+    cfg = SynthConfig(frames=FRAMES, fps=60.0, seed=seed, output="ffv1")
+    meta = seq / "meta.json"
+    if not meta.exists() or json.loads(meta.read_text())["config"] != cfg.meta_dict():
+        write_sequence(cfg, seq, overwrite=True)
     model = load_model(seq / "model")
     camera = load_camera(seq / "camera.json")
     init = read_init(seq / "init.json", model.dof_names)
     truth = read_pose_csv(seq / "truth.csv", model.dof_names)
     out = work / f"track{seed}{'_corr' if correction else ''}"
-    if not (out / "smooth_batch" / "poses.csv").exists():
+    config = TrackerConfig(limb_outline_correction=correction)
+    done = out / "smooth_batch" / "poses.csv"
+    if not done.exists() or json.loads((out / "track.json").read_text())["config"] != \
+            json.loads(json.dumps(asdict(config))):
         track_video(seq / "video.avi", model, camera, init, out, fps=60.0, progress=False,
-                    config=TrackerConfig(limb_outline_correction=correction))
+                    config=config)
         smooth_tracked(out, model, "batch", progress=False)
     i_ir = model.dof_names.index("knee_internal_rotation")
     i_vv = model.dof_names.index("knee_varus_valgus")
@@ -68,11 +76,14 @@ def run_seed(seed: int, work: Path, correction: bool) -> dict:
     for label, d in (("filter", out), ("batch", out / "smooth_batch")):
         est = read_pose_csv(d / "poses.csv", model.dof_names)
         ev = evaluate_poses(est, truth, [x.type for x in model.dofs])
-        axis = np.mean([_axis_error_deg(est.pose(k), truth.pose(int(f)))
+        row_of = {int(f): i for i, f in enumerate(truth.frame)}
+        axis = np.mean([_axis_error_deg(est.pose(k), truth.pose(row_of[int(f)]))
                         for k, f in enumerate(est.frame)])
-        row[label] = {**{n: ev["dofs"][n]["rmse_deg"] for n in TARGETS if n != "root"},
+        t = ev["translation_rmse_mm"]
+        row[label] = {**{n: ev["dofs"][n]["rmse_deg"] for n in model.dof_names},
                       "root": ev["root_rotation_rmse_deg"], "axis_mean": float(axis),
-                      "depth_mm": ev["translation_rmse_mm"]["z"]}
+                      "x_mm": t["x"], "y_mm": t["y"], "z_mm": t["z"],
+                      "tracked": ev["frames_tracked"]}
     return row
 
 
@@ -84,26 +95,32 @@ def main() -> None:
     ap.add_argument("--limb-outline-correction", action="store_true")
     a = ap.parse_args()
     a.work.mkdir(parents=True, exist_ok=True)
+    load0 = os.getloadavg()[0]
     with ProcessPoolExecutor(max_workers=max(1, a.jobs)) as ex:
         rows = list(ex.map(run_seed, a.seeds, [a.work] * len(a.seeds),
                            [a.limb_outline_correction] * len(a.seeds)))
-    load = os.getloadavg()[0]
-    print(f"FFV1, 600 frames per seed; limb_outline_correction={a.limb_outline_correction}; "
-          f"load {load:.1f}; RMSE in degrees (depth: root translation z, mm)")
+    load1 = os.getloadavg()[0]
+    print(f"FFV1, {FRAMES} frames per seed; limb_outline_correction={a.limb_outline_correction}; "
+          f"load {load0:.1f} -> {load1:.1f} (1-min average at start and end); RMSE in degrees, "
+          "translation RMSE in mm")
     print("| seed | init: thigh axis / IR / VV | estimate | flexion | IR | VV | root | "
-          "thigh-axis mean | depth mm | targets |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "thigh-axis mean | x / y / z mm | tracked | targets |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         for label in ("filter", "batch"):
             e = r[label]
-            ok = all(e[n] <= t for n, t in TARGETS.items())
+            missed = [n for n, t in TARGETS.items() if not e[n] <= t]
+            if e["tracked"] != FRAMES:
+                missed.append("frames")
             init = " / ".join(f"{v:+.2f}" for v in r["init"]) if label == "filter" else ""
             print(f"| {r['seed'] if label == 'filter' else ''} | {init} | {label} | "
                   f"{e['knee_flexion']:.3f} | {e['knee_internal_rotation']:.2f} | "
                   f"{e['knee_varus_valgus']:.2f} | {e['root']:.2f} | {e['axis_mean']:+.2f} | "
-                  f"{e['depth_mm']:.2f} | {'met' if ok else 'NOT met'} |")
-    json.dump(rows, open(a.work / f"seeds{'_corr' if a.limb_outline_correction else ''}.json",
-                         "w"), indent=1)
+                  f"{e['x_mm']:.2f} / {e['y_mm']:.2f} / {e['z_mm']:.2f} | {e['tracked']} | "
+                  f"{'met' if not missed else 'not met: ' + ', '.join(missed)} |")
+    name = f"seeds{'_corr' if a.limb_outline_correction else ''}.json"
+    with open(a.work / name, "w") as fh:
+        json.dump(rows, fh, indent=1)
     sys.stdout.flush()
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
@@ -453,6 +455,17 @@ def test_outline_offsets_are_the_arc_sagitta():
     line = np.column_stack([np.arange(100.0, 161.0), np.full(61, 100.0)])
     e = np.column_stack([np.arange(60), np.arange(1, 61)])
     np.testing.assert_array_equal(limb_segments(e, line, 30.0, 1.0).outline_offsets(10), 0.0)
+    # a run folding back along its chord is not a function of the chord's abscissa: zeros
+    fold = np.array([[0.0, 0.0], [6.0, -1.0], [4.0, -1.5], [10.0, 0.0]])
+    segf = limb_segments(np.array([[0, 1], [1, 2], [2, 3]]), fold, 30.0, 2.0)
+    assert len(segf) == 1
+    np.testing.assert_array_equal(segf.outline_offsets(10), 0.0)
+    # segments built without their outlines cannot give offsets
+    bare = dataclasses.replace(seg, outlines=())
+    with pytest.raises(InputError, match="outlines"):
+        bare.outline_offsets(10)
+    with pytest.raises(InputError, match="n_samples"):
+        seg.outline_offsets(1)
 
 
 @pytest.mark.parametrize("seed", [0, 1])

@@ -398,3 +398,22 @@ def test_limb_outline_correction_puts_the_lines_on_the_chords(clip, tmp_path):
         assert main(args + ["--out", str(out)] + flag) == 0
         meta = json.loads((out / "track.json").read_text())
         assert meta["config"]["limb_outline_correction"] is want
+
+
+def test_checkpoint_without_a_newer_setting_resumes_with_its_default(clip):
+    """A checkpoint written before a setting existed (here limb_outline_correction) had that
+    setting's default; it loads into a default tracker and is refused by a non-default one."""
+    import cv2
+
+    model = load_model(clip / "model")
+    camera = load_camera(clip / "camera.json")
+    init = read_init(clip / "init.json", model.dof_names)
+    img = cv2.imread(str(clip / "frames" / "00000.png"), cv2.IMREAD_GRAYSCALE)
+    tr = Tracker(model, camera, 60.0)
+    tr.initialize(0, img, init.cam_T_model, init.dofs)
+    d = tr.state_dict()
+    del d["config"]["limb_outline_correction"]
+    Tracker(model, camera, 60.0).load_state_dict(d)
+    other = Tracker(model, camera, 60.0, TrackerConfig(limb_outline_correction=True))
+    with pytest.raises(InputError, match="other tracker settings"):
+        other.load_state_dict(d)

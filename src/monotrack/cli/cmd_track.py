@@ -28,8 +28,9 @@ def register(sub) -> None:
     p.add_argument("--sigma-px", type=float, help="matching noise, pixels (default 0.5)")
     p.add_argument("--seed", type=int, help="seed of the random choices (default 0)")
     p.add_argument("--limb-outline-correction", action="store_true",
-                   help="fit each limb's line to the chord of its predicted outline (unbiased "
-                        "depth; off by default, docs/tracker.md)")
+                   help="fit each limb's line to the chord of its predicted outline (less depth "
+                        "bias, more drift of the axial rotations; off by default, "
+                        "docs/tracker.md)")
     p.add_argument("--no-matches", action="store_true", help="do not store matches/")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run in --out from its last frame (same options)")

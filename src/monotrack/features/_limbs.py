@@ -255,7 +255,7 @@ class LimbSegments:
     pixels_a: np.ndarray
     pixels_b: np.ndarray
     n_edges: np.ndarray
-    outlines: tuple = ()
+    outlines: tuple[np.ndarray, ...] = ()
 
     def __len__(self) -> int:
         return int(self.vertex_a.shape[0])
@@ -267,23 +267,31 @@ class LimbSegments:
         registered at ``n_samples`` points of the chord (at ``(i + 1/2) / n`` of its length, along
         the normal ``(d_v, -d_u)`` of :func:`segment_normals`), and a line fitted through them lies
         on the *outline*'s least-squares line, outside the chord by about two thirds of the bulge
-        (0.03 px on the thigh, 0.08 px on the shank of the leg model in the reference view,
-        measured at the true pose). Subtracting these offsets from the registered positions
-        (``register_limbs(..., outline_offsets=...)``) makes the fitted line an estimate of
-        the chord itself, which is what the pose solver constrains (its two model vertices).
+        (the outline's own least-squares offsets at the chord's ends are 0.034 px on the thigh
+        and 0.080 px on the shank of the leg model in the reference view; the registered lines
+        are 0.04-0.05 and 0.07-0.09 px outside, measured at the true pose). Subtracting these
+        offsets from the registered positions (``register_limbs(..., outline_offsets=...)``)
+        makes the fitted line an estimate of the chord itself, which is what the pose solver
+        constrains (its two model vertices).
 
         Parameters
         ----------
         n_samples : int
+            Registration samples per segment (``>= 2``, as :func:`register_limbs`).
 
         Returns
         -------
         ndarray, shape (S, n_samples)
             Signed offsets along the segment's normal ``(d_v, -d_u)`` (positive into the body),
             pixels; linear interpolation of the outline's vertices by their projection on the
-            chord.
+            chord. A run whose vertices do not advance monotonically along its chord (a fold)
+            gets zeros: it cannot be read as a function of the chord's abscissa.
         """
-        n = check_positive_int(n_samples, "n_samples", 1)
+        n = check_positive_int(n_samples, "n_samples", 2)
+        if len(self.outlines) != len(self):
+            raise InputError(f"expected one outline per segment ({len(self)}), got "
+                             f"{len(self.outlines)}: build the segments with limb_segments",
+                             field="outlines")
         w = (np.arange(n) + 0.5) / n
         out = np.zeros((len(self), n))
         for s, poly in enumerate(self.outlines):
@@ -296,9 +304,9 @@ class LimbSegments:
             t = d / length
             rel = poly - poly[0]
             along = rel @ t
-            across = rel @ np.array([t[1], -t[0]])
-            order = np.argsort(along, kind="stable")
-            out[s] = np.interp(w * length, along[order], across[order])
+            if np.any(np.diff(along) < 0):
+                continue
+            out[s] = np.interp(w * length, along, rel @ np.array([t[1], -t[0]]))
         return out
 
 

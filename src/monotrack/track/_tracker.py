@@ -96,9 +96,9 @@ class TrackerConfig:
         Fit each limb's image line to the registered edge positions moved back by the predicted
         outline's offsets from its chord (:meth:`LimbSegments.outline_offsets`), so that the line
         estimates the chord the solver constrains. Without it the line lies on the curved
-        outline's least-squares line, outside the chord by 0.04 px (thigh) to 0.08 px (shank)
-        at the true pose (median), which makes the parts look nearer: the smoother's depth
-        error is 2-3 mm without and 0.7-1.3 mm with it. Off by default: the offsets are taken
+        outline's least-squares line, outside the chord by 0.04 px (thigh) to 0.09 px (shank)
+        at the true pose (median; 80-95 % of it removed), which makes the parts look nearer:
+        the smoother's depth error is 2.2-3.1 mm without and 0.6-1.3 mm with it. Off by default: the offsets are taken
         at the prediction, and with them the rotations about the segments' axes, which the
         limbs barely see, drift further on most seeds (docs/tracker.md, "Limb outline
         correction").
@@ -875,6 +875,8 @@ class Tracker:
         if d["dof_names"] != self.model.dof_names:
             raise InputError("the checkpoint is of another model", field="dof_names")
         saved = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d["config"].items()}
+        # settings added since the checkpoint was written had their defaults then
+        saved = {**asdict(TrackerConfig()), **saved}
         if saved != asdict(self.config):
             raise InputError("the checkpoint was written with other tracker settings; resume "
                              "with the same options", field="config")
