@@ -12,7 +12,8 @@ TrackerConfig (or with ``limb_outline_correction=True``) and smoothed in batch w
 points as landmarks. Prints a Markdown table: the initial error's rotation about the thigh's long
 axis and its knee internal-rotation / varus-valgus errors, then the RMSE of knee flexion, internal
 rotation, varus-valgus and root rotation for the filter and the batch, their mean errors about the
-thigh's axis, and whether the tracker targets (flexion <= 1°, internal rotation and
+thigh's axis, the translation RMSE, the mean NEES of the 9-dimensional pose (expected 9), and
+whether the tracker targets (flexion <= 1°, internal rotation and
 varus-valgus <= 3°, root rotation <= 1°, translation <= 5 mm in x and y and <= 20 mm in depth,
 every frame tracked) hold. Sequences and tracks are kept in ``--work`` and reused when they were
 made with the same synth and tracker settings.
@@ -75,7 +76,8 @@ def run_seed(seed: int, work: Path, correction: bool) -> dict:
                     float(np.degrees(init.dofs[i_vv] - truth.dofs[f0][i_vv])))}
     for label, d in (("filter", out), ("batch", out / "smooth_batch")):
         est = read_pose_csv(d / "poses.csv", model.dof_names)
-        ev = evaluate_poses(est, truth, [x.type for x in model.dofs])
+        ev = evaluate_poses(est, truth, [x.type for x in model.dofs],
+                            np.load(d / "covariance.npy"))
         row_of = {int(f): i for i, f in enumerate(truth.frame)}
         axis = np.mean([_axis_error_deg(est.pose(k), truth.pose(row_of[int(f)]))
                         for k, f in enumerate(est.frame)])
@@ -83,7 +85,7 @@ def run_seed(seed: int, work: Path, correction: bool) -> dict:
         row[label] = {**{n: ev["dofs"][n]["rmse_deg"] for n in model.dof_names},
                       "root": ev["root_rotation_rmse_deg"], "axis_mean": float(axis),
                       "x_mm": t["x"], "y_mm": t["y"], "z_mm": t["z"],
-                      "tracked": ev["frames_tracked"]}
+                      "tracked": ev["frames_tracked"], "nees": ev["nees"]["mean"]}
     return row
 
 
@@ -104,8 +106,8 @@ def main() -> None:
           f"load {load0:.1f} -> {load1:.1f} (1-min average at start and end); RMSE in degrees, "
           "translation RMSE in mm")
     print("| seed | init: thigh axis / IR / VV | estimate | flexion | IR | VV | root | "
-          "thigh-axis mean | x / y / z mm | tracked | targets |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "thigh-axis mean | x / y / z mm | tracked | NEES (9) | targets |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         for label in ("filter", "batch"):
             e = r[label]
@@ -117,6 +119,7 @@ def main() -> None:
                   f"{e['knee_flexion']:.3f} | {e['knee_internal_rotation']:.2f} | "
                   f"{e['knee_varus_valgus']:.2f} | {e['root']:.2f} | {e['axis_mean']:+.2f} | "
                   f"{e['x_mm']:.2f} / {e['y_mm']:.2f} / {e['z_mm']:.2f} | {e['tracked']} | "
+                  f"{e['nees']:.1f} | "
                   f"{'met' if not missed else 'not met: ' + ', '.join(missed)} |")
     name = f"seeds{'_corr' if a.limb_outline_correction else ''}.json"
     with open(a.work / name, "w") as fh:
