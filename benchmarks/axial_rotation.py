@@ -36,6 +36,7 @@ import gtsam
 import numpy as np
 
 from monotrack import load_camera, load_model
+from monotrack.features import segment_normals
 from monotrack.io import open_video, read_init, read_pose_csv
 from monotrack.solve import PointMatch, localize
 from monotrack.track import Tracker, TrackerConfig, track_video
@@ -61,14 +62,17 @@ def _error(model, cam_T_model, dofs, truth, f) -> np.ndarray:
 
 def _endpoint_offsets(model, camera, matches, cam_T_model, dofs) -> dict[str, list]:
     kin = model.kinematics(cam_T_model, dofs)
+    if not matches:
+        return {}
+    parts = np.repeat([model.part_index(e.part) for e in matches], 2)
+    ends = np.array([p for e in matches for p in (e.end_model_a, e.end_model_b)])
+    px = camera.project(model.points_cam(kin, parts, ends))[0].reshape(-1, 2, 2)
+    a = np.array([e.pixel_a for e in matches])
+    n = segment_normals(a, np.array([e.pixel_b for e in matches]))
+    dist = np.einsum("sek,sk->se", px - a[:, None], n)                # (S, 2)
     out: dict[str, list] = {}
-    for e in matches:
-        G = kin.cam_T_parts[model.part_names.index(e.part)]
-        ab = np.stack([G[:3, :3] @ e.end_model_a + G[:3, 3], G[:3, :3] @ e.end_model_b + G[:3, 3]])
-        px, _ = camera.project(ab)
-        d = e.pixel_b - e.pixel_a
-        n = np.array([d[1], -d[0]]) / np.linalg.norm(d)
-        out.setdefault(e.part, []).extend((px - e.pixel_a) @ n)
+    for e, d in zip(matches, dist):
+        out.setdefault(e.part, []).extend(d)
     return out
 
 
@@ -156,8 +160,7 @@ def points(a) -> None:
     true_p = {}
     for j, (b, i, p0) in births.items():  # the truth's ray through the birth pixel
         kf = model.kinematics(filt.pose(row_of[b]), filt.dofs[row_of[b]])
-        G = kf.cam_T_parts[i]
-        px, ok = camera.project((G[:3, :3] @ p0 + G[:3, 3])[None])
+        px, ok = camera.project(model.points_cam(kf, np.array([i]), p0[None]))
         if not ok[0]:
             continue
         ray = camera.rays_from_pixels(px)[0]

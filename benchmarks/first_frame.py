@@ -1,6 +1,6 @@
 """First-frame registration (limbs under the operator prior) against the number of limb passes.
 
-    python benchmarks/first_frame.py --work /tmp/first_frame --seeds 0 1 2 3 4 5 6 7 --passes 1 2 3 8
+    python benchmarks/first_frame.py --work /tmp/first_frame --passes 1 2 3 8   # seeds 0-7
 
 For each seed, frame 0 of the `monotrack synth` sequence (FFV1; the frame is the same whatever
 the sequence length, so one frame is written) is registered by `Tracker.initialize` from the

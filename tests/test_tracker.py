@@ -12,6 +12,7 @@ from monotrack import load_camera, load_model
 from monotrack.cli import main
 from monotrack.errors import InputError
 from monotrack.evaluate import evaluate_poses
+from monotrack.features import segment_normals
 from monotrack.io import read_init, read_pose_csv
 from monotrack.synth import SynthConfig, write_sequence
 from monotrack.track import Tracker, TrackerConfig, load_matches, smooth_tracked, track_video
@@ -355,14 +356,17 @@ def _endpoint_offsets(model, camera, matches, cam_T_model, dofs):
     """Signed distance (px, positive on the body side of the line) of each limb's two model
     endpoints, projected at a pose, to its image line; per part."""
     kin = model.kinematics(cam_T_model, dofs)
+    if not matches:
+        return {}
+    parts = np.repeat([model.part_index(e.part) for e in matches], 2)
+    ends = np.array([p for e in matches for p in (e.end_model_a, e.end_model_b)])
+    px = camera.project(model.points_cam(kin, parts, ends))[0].reshape(-1, 2, 2)
+    a = np.array([e.pixel_a for e in matches])
+    n = segment_normals(a, np.array([e.pixel_b for e in matches]))
+    dist = np.einsum("sek,sk->se", px - a[:, None], n)                # (S, 2)
     out: dict[str, list] = {}
-    for e in matches:
-        G = kin.cam_T_parts[model.part_names.index(e.part)]
-        ab = np.stack([G[:3, :3] @ e.end_model_a + G[:3, 3], G[:3, :3] @ e.end_model_b + G[:3, 3]])
-        px, _ = camera.project(ab)
-        d = e.pixel_b - e.pixel_a
-        n = np.array([d[1], -d[0]]) / np.linalg.norm(d)
-        out.setdefault(e.part, []).extend((px - e.pixel_a) @ n)
+    for e, d in zip(matches, dist):
+        out.setdefault(e.part, []).extend(d)
     return {k: np.array(v) for k, v in out.items()}
 
 

@@ -97,11 +97,11 @@ class TrackerConfig:
         outline's offsets from its chord (:meth:`LimbSegments.outline_offsets`), so that the line
         estimates the chord the solver constrains. Without it the line lies on the curved
         outline's least-squares line, outside the chord by 0.04 px (thigh) to 0.09 px (shank)
-        at the true pose (median; 80-95 % of it removed), which makes the parts look nearer:
-        the smoother's depth error is 2.2-3.1 mm without and 0.6-1.3 mm with it. Off by default: the offsets are taken
-        at the prediction, and with them the rotations about the segments' axes, which the
-        limbs barely see, drift further on most seeds (docs/tracker.md, "Limb outline
-        correction").
+        at the true pose (median; with it, <= 0.02 px), which makes the parts look nearer: the
+        smoother's depth error is 2.2-3.1 mm without and 0.6-1.3 mm with it. Off by default:
+        the offsets are taken at the prediction, and with them the rotations about the
+        segments' axes, which the limbs barely see, drift further on most seeds
+        (docs/tracker.md, "Limb outline correction").
     limb_search_half : float
         Step-edge search either side of a predicted limb, pixels.
     limb_samples : int
