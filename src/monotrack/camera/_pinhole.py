@@ -200,6 +200,55 @@ class Camera:
             valid &= finite
         return pixels, valid
 
+    def distort_jacobian(self, xy: np.ndarray) -> np.ndarray:
+        """d(pixels)/d(undistorted normalised xy), shape (n, 2, 2).
+
+        The intrinsics times the Jacobian of :meth:`distort_normalized`; ``diag(fx, fy)``
+        without distortion.
+        """
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        n = xy.shape[0]
+        if not self.has_distortion:
+            D = np.zeros((n, 2, 2))
+            D[:, 0, 0] = self.fx
+            D[:, 1, 1] = self.fy
+            return D
+        D = _distort_jacobian(self.dist, xy)
+        D[:, 0, :] *= self.fx
+        D[:, 1, :] *= self.fy
+        return D
+
+    def project_jacobian(self, points_cam: ArrayLike
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pixels of camera-frame points and their derivative with respect to the points.
+
+        Parameters
+        ----------
+        points_cam : array-like, shape (n, 3)
+            Metres, camera frame.
+
+        Returns
+        -------
+        pixels : ndarray, shape (n, 2)
+            As :meth:`project` (NaN where invalid).
+        valid : ndarray of bool, shape (n,)
+        J : ndarray, shape (n, 2, 3)
+            ``d(pixels)/d(points_cam)``, pixels per metre; zero where invalid.
+        """
+        P = np.asarray(points_cam, dtype=float).reshape(-1, 3)
+        pixels, valid = self.project(P)
+        J = np.zeros((P.shape[0], 2, 3))
+        if valid.any():
+            Pv = P[valid]
+            inv_z = 1.0 / Pv[:, 2]
+            xy = Pv[:, :2] * inv_z[:, None]
+            dxy = np.zeros((Pv.shape[0], 2, 3))           # d(x/z, y/z)/dP
+            dxy[:, 0, 0] = inv_z
+            dxy[:, 1, 1] = inv_z
+            dxy[:, :, 2] = -xy * inv_z[:, None]
+            J[valid] = np.einsum("nij,njk->nik", self.distort_jacobian(xy), dxy)
+        return pixels, valid, J
+
     def normalized_from_pixels(self, pixels: ArrayLike) -> np.ndarray:
         """Undistorted normalised coordinates (x/z, y/z) of pixels.
 

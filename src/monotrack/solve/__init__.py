@@ -1,6 +1,7 @@
 """Single-image localisation (paper section 5): interpretation-plane factors, LM, covariances.
 
-Owns the observations (:class:`PointMatch`, :class:`EdgeMatch`), their residuals and noise
+Owns the observations (:class:`PointMatch`, :class:`EdgeMatch`, :class:`KeypointMatch`), their
+residuals and noise
 (:class:`FrameResiduals`), the GTSAM factors of one frame (:func:`frame_factors`,
 :func:`dof_prior_factors`), the solver (:func:`localize` → :class:`Localization`) and the
 conversions of covariances to the paper's Euler parameters and to rotation vectors.
@@ -8,6 +9,13 @@ See docs/localize.md.
 """
 
 from monotrack.solve._factors import FrameResiduals, frame_factors
+from monotrack.solve._keypoints import (
+    KEYPOINT_LOSSES,
+    KeypointMatch,
+    keypoint_factors,
+    keypoint_residuals_px,
+    keypoint_sigma_px,
+)
 from monotrack.solve._localize import (
     Localization,
     UnderconstrainedError,
@@ -25,14 +33,19 @@ from monotrack.solve._parameterization import (
 )
 
 __all__ = [
+    "KEYPOINT_LOSSES",
     "EdgeMatch",
     "FrameResiduals",
+    "KeypointMatch",
     "Localization",
     "PointMatch",
     "UnderconstrainedError",
     "dof_prior_factors",
     "euler_from_rotation",
     "frame_factors",
+    "keypoint_factors",
+    "keypoint_residuals_px",
+    "keypoint_sigma_px",
     "localize",
     "paper_parameters",
     "paper_parameters_jacobian",

@@ -57,28 +57,8 @@ _SKEW_BASIS[[2, 0, 1], [1, 5, 6]] = -1.0
 
 
 def _pixel_from_normalized_jacobian(camera: Camera, xy: np.ndarray) -> np.ndarray:
-    """d(pixel)/d(undistorted normalised xy), shape (n, 2, 2)."""
-    n = xy.shape[0]
-    D = np.zeros((n, 2, 2))
-    if not camera.has_distortion:
-        D[:, 0, 0] = camera.fx
-        D[:, 1, 1] = camera.fy
-        return D
-    k1, k2, p1, p2, k3 = camera.dist
-    x, y = xy[:, 0], xy[:, 1]
-    r2 = x * x + y * y
-    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)  # d radial / d r2
-    # xd = x radial + 2 p1 x y + p2 (r2 + 2 x²);  yd = y radial + p1 (r2 + 2 y²) + 2 p2 x y
-    dxd_dx = radial + x * dradial * 2 * x + 2 * p1 * y + p2 * 6 * x
-    dxd_dy = x * dradial * 2 * y + 2 * p1 * x + p2 * 2 * y
-    dyd_dx = y * dradial * 2 * x + p1 * 2 * x + 2 * p2 * y
-    dyd_dy = radial + y * dradial * 2 * y + p1 * 6 * y + 2 * p2 * x
-    D[:, 0, 0] = camera.fx * dxd_dx
-    D[:, 0, 1] = camera.fx * dxd_dy
-    D[:, 1, 0] = camera.fy * dyd_dx
-    D[:, 1, 1] = camera.fy * dyd_dy
-    return D
+    """d(pixel)/d(undistorted normalised xy), shape (n, 2, 2): :meth:`Camera.distort_jacobian`."""
+    return camera.distort_jacobian(xy)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

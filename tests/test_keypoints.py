@@ -1,0 +1,224 @@
+"""Keypoint factors: analytic Jacobians against central differences on the manifold, recovery of
+a pose from keypoints, the robust loss, the camera's projection Jacobian, bad input."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+import pytest
+
+from conftest import CAMERA, CAMERA_DIST, TOL
+from monotrack.errors import InputError
+from monotrack.solve import (
+    KeypointMatch,
+    keypoint_factors,
+    keypoint_residuals_px,
+    keypoint_sigma_px,
+)
+from monotrack.solve._scenario import leg_scenario_pose, perturb
+
+X, Q, O = gtsam.symbol("x", 0), gtsam.symbol("q", 0), gtsam.symbol("o", 0)
+
+
+def _matches(model, camera, pose, q, names=None, sigma=2.0, offset=None, rng=None, noise=0.0):
+    """Keypoints at the exact projections of the model's landmarks (optionally offset, noisy)."""
+    out = []
+    for name, lm in model.landmarks.items():
+        if names is not None and name not in names:
+            continue
+        p = np.asarray(lm.point, float) + (0 if offset is None else offset)
+        pix, ok = camera.project(model.transform_points(lm.part, p[None], pose, q))
+        assert ok[0]
+        px = pix[0] + (rng.normal(0, noise, 2) if noise else 0)
+        out.append(KeypointMatch(name, lm.part, np.asarray(lm.point, float), px, sigma))
+    return out
+
+
+def _values(pose, q, offset=None):
+    v = gtsam.Values()
+    v.insert(X, pose)
+    v.insert(Q, q)
+    if offset is not None:
+        v.insert(O, offset)
+    return v
+
+
+@pytest.mark.parametrize("camera", [CAMERA, CAMERA_DIST], ids=["pinhole", "distorted"])
+def test_camera_projection_jacobian_matches_central_differences(camera, rng):
+    P = np.column_stack([rng.uniform(-0.4, 0.4, (20, 2)), rng.uniform(1.5, 3.0, 20)])
+    pix, valid, J = camera.project_jacobian(P)
+    assert valid.all()
+    np.testing.assert_allclose(pix, camera.project(P)[0], rtol=0, atol=1e-12)
+    h = 1e-6
+    for i in range(3):
+        d = np.zeros(3)
+        d[i] = h
+        Jn = (camera.project(P + d)[0] - camera.project(P - d)[0]) / (2 * h)
+        np.testing.assert_allclose(J[:, :, i], Jn, rtol=0, atol=TOL["jacobian_abs"] * 1e3)
+
+
+def test_camera_projection_jacobian_is_zero_behind_the_camera():
+    _, valid, J = CAMERA.project_jacobian([[0.0, 0.0, -1.0], [0.1, 0.0, 2.0]])
+    assert valid.tolist() == [False, True]
+    assert not J[0].any() and J[1].any()
+
+
+@pytest.mark.parametrize("camera", [CAMERA, CAMERA_DIST], ids=["pinhole", "distorted"])
+@pytest.mark.parametrize("with_offset", [False, True])
+def test_keypoint_jacobians_match_central_differences_on_the_manifold(leg_model, camera,
+                                                                      with_offset, rng):
+    truth_pose, truth_q = leg_scenario_pose(), np.array([0.7, 0.1, -0.05])
+    ms = _matches(leg_model, camera, truth_pose, truth_q, rng=rng, noise=3.0)
+    pose, q = perturb(truth_pose, truth_q, rng, rot=0.05, trans=0.03, dof=0.1)
+    off = np.array([0.01, -0.02, 0.015]) if with_offset else None
+    keys = {m.name: O for m in ms} if with_offset else None
+    factors = keypoint_factors(leg_model, camera, ms, X, Q, loss=None, offset_keys=keys)
+    assert len(factors) == len(ms) == len(leg_model.landmarks)
+    values = _values(pose, q, off)
+    h = 1e-6
+    for f in factors:
+        jac = f.linearize(values)
+        A, b = jac.jacobian()
+        # numeric: e(x ⊞ δ) with δ over (pose local, dofs, offset)
+        n = 6 + len(q) + (3 if with_offset else 0)
+        cols = []
+        for i in range(n):
+            d = np.zeros(n)
+            d[i] = h
+            es = []
+            for s in (1, -1):
+                v = _values(pose.retract(s * d[:6]), q + s * d[6:9],
+                            None if off is None else off + s * d[9:])
+                es.append(f.unwhitenedError(v))
+            cols.append((es[0] - es[1]) / (2 * h))
+        Hn = np.stack(cols, axis=1)
+        # linearize() returns -J (b = -e) with whitening (unit noise, no robust loss here)
+        np.testing.assert_allclose(A, Hn, rtol=0, atol=TOL["jacobian_abs"] * np.abs(Hn).max())
+        np.testing.assert_allclose(-b, f.unwhitenedError(values), rtol=0, atol=1e-9)
+
+
+def test_keypoint_error_is_the_reprojection_error_over_sigma(leg_model):
+    pose, q = leg_scenario_pose(), np.array([0.5, 0.0, 0.0])
+    ms = _matches(leg_model, CAMERA, pose, q, sigma=4.0)
+    shifted = [KeypointMatch(m.name, m.part, m.point_model, m.pixel + [8.0, -4.0], m.sigma_px)
+               for m in ms]
+    for f in keypoint_factors(leg_model, CAMERA, shifted, X, Q, loss=None):
+        np.testing.assert_allclose(f.unwhitenedError(_values(pose, q)), [-2.0, 1.0], atol=1e-9)
+    r = keypoint_residuals_px(leg_model, CAMERA, shifted, pose, q)
+    np.testing.assert_allclose(r, np.tile([-8.0, 4.0], (len(ms), 1)), atol=1e-9)
+
+
+def _solve(model, camera, matches, pose0, q0, prior_sigma=None, offset_keys=None):
+    graph = gtsam.NonlinearFactorGraph()
+    for f in keypoint_factors(model, camera, matches, X, Q, offset_keys=offset_keys):
+        graph.push_back(f)
+    if prior_sigma is not None:
+        graph.push_back(gtsam.PriorFactorVector(Q, q0, gtsam.noiseModel.Isotropic.Sigma(
+            len(q0), prior_sigma)))
+    v = _values(pose0, q0)
+    return gtsam.LevenbergMarquardtOptimizer(graph, v).optimize()
+
+
+def _landmark_model(leg_model, n=12, seed=3):
+    """The leg with many extra landmarks on its surface (enough keypoints to fix 9 unknowns)."""
+    from monotrack.model import ArticulatedModel, Landmark
+
+    rng = np.random.default_rng(seed)
+    lms = dict(leg_model.landmarks)
+    for i in range(n):
+        part = leg_model.part_names[i % 2]
+        V = np.asarray(leg_model.parts[part].mesh.vertices)
+        lms[f"s{i}"] = Landmark(f"s{i}", part, V[rng.integers(len(V))])
+    return ArticulatedModel(leg_model.name, list(leg_model.parts.values()), leg_model.dofs,
+                            list(lms.values()))
+
+
+def test_keypoints_alone_recover_the_pose(leg_model, rng):
+    model = _landmark_model(leg_model)
+    truth_pose, truth_q = leg_scenario_pose(), np.array([0.9, 0.05, -0.03])
+    ms = _matches(model, CAMERA, truth_pose, truth_q)
+    pose0, q0 = perturb(truth_pose, truth_q, rng, rot=0.05, trans=0.03, dof=0.1)
+    r = _solve(model, CAMERA, ms, pose0, q0)
+    assert np.abs(r.atPose3(X).localCoordinates(truth_pose)).max() < TOL["solve_noise_free_abs"]
+    assert np.abs(r.atVector(Q) - truth_q).max() < TOL["solve_noise_free_abs"]
+
+
+def test_robust_loss_ignores_one_wrong_keypoint(leg_model, rng):
+    model = _landmark_model(leg_model)
+    truth_pose, truth_q = leg_scenario_pose(), np.array([0.9, 0.05, -0.03])
+    ms = _matches(model, CAMERA, truth_pose, truth_q, sigma=2.0)
+    bad = ms[2]
+    ms[2] = KeypointMatch(bad.name, bad.part, bad.point_model, bad.pixel + [120.0, 60.0],
+                          bad.sigma_px)
+    pose0, q0 = perturb(truth_pose, truth_q, rng, rot=0.02, trans=0.01, dof=0.05)
+
+    def err(loss):
+        graph = gtsam.NonlinearFactorGraph()
+        for f in keypoint_factors(model, CAMERA, ms, X, Q, loss=loss):
+            graph.push_back(f)
+        r = gtsam.LevenbergMarquardtOptimizer(graph, _values(pose0, q0)).optimize()
+        return np.linalg.norm(r.atPose3(X).translation() - truth_pose.translation())
+
+    assert err("cauchy") < 0.2 * err(None)
+    assert err("cauchy") < 0.01
+
+
+def test_offset_variable_absorbs_a_detector_bias(leg_model, rng):
+    """A constant landmark offset seen in many poses is estimated as the shared unknown."""
+    model = _landmark_model(leg_model)
+    off = np.array([0.0, 0.0, 0.03])      # the detector's "knee" 3 cm above the joint centre
+    graph = gtsam.NonlinearFactorGraph()
+    values = gtsam.Values()
+    for k in range(6):
+        pose = leg_scenario_pose()
+        q = np.array([0.3 + 0.25 * k, 0.0, 0.0])
+        ms = _matches(model, CAMERA, pose, q)
+        ms = [m for m in ms if m.name != "knee_center"] + _matches(
+            model, CAMERA, pose, q, names={"knee_center"}, offset=off)
+        xk, qk = gtsam.symbol("x", k), gtsam.symbol("q", k)
+        for f in keypoint_factors(model, CAMERA, ms, xk, qk, loss=None,
+                                  offset_keys={"knee_center": O}):
+            graph.push_back(f)
+        p0, q0 = perturb(pose, q, rng, rot=0.01, trans=0.01, dof=0.02)
+        values.insert(xk, p0)
+        values.insert(qk, q0)
+    values.insert(O, np.zeros(3))
+    r = gtsam.LevenbergMarquardtOptimizer(graph, values).optimize()
+    np.testing.assert_allclose(r.atVector(O), off, atol=1e-6)
+
+
+def test_landmark_behind_the_camera_gives_a_capped_error(leg_model):
+    pose = gtsam.Pose3(gtsam.Rot3(), np.array([0.0, 0.0, -0.3]))  # hip behind the camera
+    m = KeypointMatch("hip_center", "thigh", np.zeros(3), np.array([320.0, 240.0]), 2.0)
+    (f,) = keypoint_factors(leg_model, CAMERA, [m], X, Q)
+    e = f.unwhitenedError(_values(pose, np.zeros(3)))
+    assert np.all(np.isfinite(e)) and np.all(e >= 100)
+    assert np.isnan(keypoint_residuals_px(leg_model, CAMERA, [m], pose, np.zeros(3))).all()
+
+
+def test_sigma_from_confidence():
+    s = keypoint_sigma_px([1.0, 0.5, 0.2, np.nan, 0.0], 3.0, 0.3)
+    np.testing.assert_allclose(s[:2], [3.0, 6.0])
+    assert np.isinf(s[2:]).all()
+
+
+@pytest.mark.parametrize("change, field", [
+    (dict(part="foot"), r"keypoint_matches\[0\]\.part"),
+    (dict(pixel=np.array([np.nan, 1.0])), r"keypoint_matches\[0\]\.pixel"),
+    (dict(point_model=np.zeros(2)), r"keypoint_matches\[0\]\.point_model"),
+    (dict(sigma_px=0.0), r"keypoint_matches\[0\]\.sigma_px"),
+    (dict(sigma_px=float("inf")), r"keypoint_matches\[0\]\.sigma_px"),
+])
+def test_bad_keypoints_name_the_field(leg_model, change, field):
+    base = dict(name="knee_center", part="shank", point_model=np.zeros(3),
+                pixel=np.array([1.0, 2.0]), sigma_px=2.0)
+    with pytest.raises(InputError, match=field):
+        keypoint_factors(leg_model, CAMERA, [KeypointMatch(**{**base, **change})])
+
+
+def test_bad_loss_and_threshold(leg_model):
+    m = KeypointMatch("knee_center", "shank", np.zeros(3), np.array([1.0, 2.0]), 2.0)
+    with pytest.raises(InputError, match="loss"):
+        keypoint_factors(leg_model, CAMERA, [m], loss="l1")
+    with pytest.raises(InputError, match="threshold"):
+        keypoint_factors(leg_model, CAMERA, [m], threshold=-1.0)
