@@ -31,6 +31,11 @@ def register(sub) -> None:
                    help="fit each limb's line to the chord of its predicted outline (less depth "
                         "bias, more drift of the axial rotations; off by default, "
                         "docs/tracker.md)")
+    p.add_argument("--detections",
+                   help="detections.npz of `monotrack detect` on this video: keypoint factors, "
+                        "person-mask limbs and agreement checks (real video; docs/tracker.md)")
+    p.add_argument("--side", choices=["right", "left"],
+                   help="which leg of the detected person the model is (default right)")
     p.add_argument("--no-matches", action="store_true", help="do not store matches/")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run in --out from its last frame (same options)")
@@ -42,8 +47,9 @@ def tracker_config(args):
     from monotrack.track import TrackerConfig
 
     kw = {}
-    for opt, field in (("points", "n_points"), ("lifetime", "lifetime"), ("sigma_px", "sigma_px"),
-                       ("seed", "seed")):
+    options = (("points", "n_points"), ("lifetime", "lifetime"), ("sigma_px", "sigma_px"),
+               ("seed", "seed"), ("side", "side"))
+    for opt, field in options:
         v = getattr(args, opt, None)
         if v is not None:
             kw[field] = v
@@ -52,7 +58,8 @@ def tracker_config(args):
     try:
         return TrackerConfig(**kw).validate()
     except InputError as exc:
-        raise InputError(exc.reason, None, f"--{exc.field.replace('_', '-')}") from None
+        flag = {field: opt for opt, field in options}.get(exc.field, exc.field)
+        raise InputError(exc.reason, None, f"--{flag.replace('_', '-')}") from None
 
 
 def run(args) -> int:
@@ -67,11 +74,16 @@ def run(args) -> int:
     model = load_model(args.model)
     camera = load_camera(args.camera)
     init = read_init(args.init, model.dof_names)
+    detections = None
+    if getattr(args, "detections", None):
+        from monotrack.detect import load_detections
+
+        detections = load_detections(args.detections)
     summary = track_video(args.video, model, camera, init, args.out, fps=args.fps,
                           start=args.start, end=args.end, mode=args.mode, lag=args.lag,
                           config=tracker_config(args), overlay=args.overlay,
                           progress=not args.quiet, store_matches=not args.no_matches,
-                          resume=args.resume)
+                          resume=args.resume, detections=detections)
     s = summary["status"]
     print(f"tracked {summary['frames']} frames ({s['tracked']} tracked, {s['predicted']} "
           f"predicted, {s['lost']} lost) at {summary['frames_per_second']:.1f} frames/s; "

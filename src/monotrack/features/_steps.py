@@ -506,7 +506,8 @@ def register_limbs(image: ArrayLike, segs_pred: ArrayLike, rng: np.random.Genera
                    template_half: float = 4.0, step: float = 0.5, min_score: float = 0.7,
                    min_contrast: float = 10.0, inlier_threshold: float = 1.0,
                    iterations: int = 100, min_inlier_fraction: float = 0.5,
-                   outline_offsets: ArrayLike | None = None) -> LimbMatches:
+                   outline_offsets: ArrayLike | None = None,
+                   edge_mask: ArrayLike | None = None) -> LimbMatches:
     """Register predicted limb segments on the image's step edges (first frame, no previous image).
 
     Each of ``n_samples`` samples of a segment is registered by :func:`register_step_edges` along
@@ -529,6 +530,9 @@ def register_limbs(image: ArrayLike, segs_pred: ArrayLike, rng: np.random.Genera
         See :func:`track_limbs`.
     outline_offsets : array-like, shape (S, n_samples), optional
         Signed offsets along each segment's normal (positive into the body), pixels.
+    edge_mask : array-like of bool, shape (H, W), optional
+        Where edges may be (e.g. a band around a person mask's boundary): registered positions
+        outside it are rejected before the line fits.
 
     Returns
     -------
@@ -548,14 +552,26 @@ def register_limbs(image: ArrayLike, segs_pred: ArrayLike, rng: np.random.Genera
                             dark_side=dark_side, step=step, min_score=min_score,
                             min_contrast=min_contrast)
     found = r.pixels.reshape(S, n, 2)
+    ok = r.ok
+    if edge_mask is not None:
+        em = np.asarray(edge_mask, bool)
+        if em.shape != np.asarray(image).shape[:2]:
+            raise InputError(f"expected an edge mask of the image's shape {np.asarray(image).shape[:2]}, "
+                             f"got {em.shape}", field="edge_mask")
+        uv = np.round(np.nan_to_num(r.pixels, nan=-1.0)).astype(int)
+        inside = ((uv[:, 0] >= 0) & (uv[:, 0] < em.shape[1]) & (uv[:, 1] >= 0)
+                  & (uv[:, 1] < em.shape[0]))
+        on = np.zeros(len(uv), bool)
+        on[inside] = em[uv[inside, 1], uv[inside, 0]]
+        ok = ok & on
     fit_on = found
     if outline_offsets is not None:
         fit_on = found - outline_offsets[..., None] * nrm.reshape(S, n, 2)
-    m = _fit_segments(fit_on, r.ok.reshape(S, n), s1, rng, inlier_threshold,
+    m = _fit_segments(fit_on, ok.reshape(S, n), s1, rng, inlier_threshold,
                       iterations, min_inlier_fraction, r.score.reshape(S, n))
     if outline_offsets is None:
         return m
-    return dataclasses.replace(m, points=np.where(r.ok.reshape(S, n)[..., None], found, np.nan))
+    return dataclasses.replace(m, points=np.where(ok.reshape(S, n)[..., None], found, np.nan))
 
 
 def register_limb(image: ArrayLike, seg_pred: ArrayLike, rng: np.random.Generator,

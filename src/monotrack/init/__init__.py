@@ -17,14 +17,17 @@ from monotrack.init._auto import (
     silhouette,
 )
 from monotrack.init._clicks import Clicks, read_clicks, write_clicks
+from monotrack.init._keypoints import KeypointInit, init_from_keypoints
 from monotrack.init._manual import init_overlay, manual_init
 
 __all__ = [
     "AutoInitConfig",
     "Clicks",
     "InitResult",
+    "KeypointInit",
     "auto_init",
     "coarse_hypotheses",
+    "init_from_keypoints",
     "init_overlay",
     "manual_init",
     "read_clicks",

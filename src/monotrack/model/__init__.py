@@ -16,8 +16,10 @@ from monotrack.model._builders import (
     synthetic_leg_contours,
 )
 from monotrack.model._io import load_model, save_model
+from monotrack.model._scale import HEIGHT_RATIOS, leg_lengths, leg_lengths_from_height, scale_leg
 
 __all__ = [
+    "HEIGHT_RATIOS",
     "ArticulatedModel",
     "Dof",
     "Kinematics",
@@ -26,10 +28,13 @@ __all__ = [
     "articulated_cylinders",
     "contours_from_masks",
     "leg_from_contours",
+    "leg_lengths",
+    "leg_lengths_from_height",
     "load_contours",
     "load_model",
     "resample_contour",
     "save_contours",
     "save_model",
+    "scale_leg",
     "synthetic_leg_contours",
 ]

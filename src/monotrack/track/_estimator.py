@@ -379,6 +379,31 @@ class SequenceEstimator:
         FrameState
             The filtered estimate of frame k (frames <= k).
         """
+        return self.add_frame_first_accepted(k, [(measurement_factors, initial_guess)])[0]
+
+    def add_frame_first_accepted(self, k: int, candidates: Sequence, accept=None
+                                 ) -> tuple[FrameState, int | None]:
+        """Add frame k with the first of several measurement sets whose estimate is accepted.
+
+        Each candidate ``(factors, initial_guess)`` is solved as :meth:`add_frame` would (the
+        prediction plus those factors); the first whose filtered estimate ``accept(state)``
+        returns True for is kept. When none is accepted the frame is added without a
+        measurement (the prediction, status ``"predicted"``).
+
+        Parameters
+        ----------
+        k : int
+        candidates : sequence of (factors, initial_guess)
+            As :meth:`add_frame`'s arguments, in order of preference.
+        accept : callable, optional
+            ``accept(FrameState) -> bool``; None accepts every estimate.
+
+        Returns
+        -------
+        state : FrameState
+        index : int or None
+            The accepted candidate, or None.
+        """
         if self._finalized:
             raise InputError("the sequence is finalized: no frame can be added", field="k")
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)):
@@ -386,12 +411,15 @@ class SequenceEstimator:
         k = int(k)
         if self._frames and k <= self._frames[-1]:
             raise InputError(f"expected frames in increasing order, got {k} after {self._frames[-1]}", field="k")
-        factors = self._check_factors(k, measurement_factors)
-        guess = None if initial_guess is None else self._check_state(tuple(initial_guess), "initial_guess", False)
+        checked = []
+        for factors_in, guess_in in candidates:
+            checked.append((self._check_factors(k, factors_in),
+                            None if guess_in is None else self._check_state(tuple(guess_in), "initial_guess", False)))
         keys = self.keys(k)
 
         first = not self._frames
         if first and self._prior is None:
+            guess = next((g for _, g in checked if g is not None), None)
             start = guess if guess is not None else FrameState(gtsam.Pose3() if self.with_pose else None,
                                                               np.zeros(self.n_dofs), None, None)
             vel = start.velocity if start.velocity is not None else np.zeros(self.n_rates)
@@ -399,10 +427,13 @@ class SequenceEstimator:
         pred = self.predict(k)
         prior_factor = _gaussian_prior_factor(keys, self._dims, pred)
 
-        if factors:
+        post, status, factors, chosen = pred, "predicted", [], None
+        for i, (cand, guess) in enumerate(checked):
+            if not cand:
+                continue
             graph = gtsam.NonlinearFactorGraph()
             graph.push_back(prior_factor)
-            for f in factors:
+            for f in cand:
                 graph.push_back(f)
             init = FrameState(pred.pose if guess is None else guess.pose,
                               pred.dofs if guess is None else guess.dofs,
@@ -410,11 +441,10 @@ class SequenceEstimator:
             values = _state_values(keys, init)
             result = gtsam.LevenbergMarquardtOptimizer(graph, values, self._lm_params).optimize()
             cov = _joint_covariance(gtsam.Marginals(graph, result), keys, self._dims)
-            post = self._read_state(result, k, cov)
-            status = "measured"
-        else:
-            post = pred
-            status = "predicted"
+            state = self._read_state(result, k, cov)
+            if accept is None or accept(state):
+                post, status, factors, chosen = state, "measured", cand, i
+                break
 
         if self.mode != "filter":  # the same factors go to the smoother / the batch graph
             new = gtsam.NonlinearFactorGraph()
@@ -436,7 +466,7 @@ class SequenceEstimator:
         self._filtered[k] = post
         self._status[k] = status
         self._prediction = None
-        return post
+        return post, chosen
 
     def restore(self, k: int, state: FrameState, status: str = "measured") -> None:
         """Resume a filter from a saved posterior: frame k becomes the last frame added.

@@ -446,6 +446,10 @@ class _Frame:
     edges: list[EdgeMatch]
 
 
+#: key offset of a landmark's variable after it was marginalised out of the fixed-lag window
+_REBORN_STRIDE = 1 << 40
+
+
 def smooth_with_landmarks(model: ArticulatedModel, camera: Camera, frames: list[_Frame],
                           prior: FrameState, dt: float, accel_sigma: np.ndarray,
                           sigma_px: float, landmarks: dict, mode: str = "batch",
@@ -494,6 +498,13 @@ def smooth_with_landmarks(model: ArticulatedModel, camera: Camera, frames: list[
             births.setdefault(int(landmarks[j].born), []).append(int(j))
     lm_noise = gtsam.noiseModel.Isotropic.Sigma(2, LANDMARK_SIGMA)
     seen: set[int] = set()
+    # fixed lag: a landmark unseen for longer than the lag has been marginalised out of the
+    # smoother; seen again, it gets a new variable (its key moves on by _REBORN_STRIDE)
+    last_seen: dict[int, int] = {}
+    generation: dict[int, int] = {}
+
+    def key_id(j: int) -> int:
+        return j + generation.get(j, 0) * _REBORN_STRIDE
 
     def frame_graph(i: int, fr: _Frame, values: gtsam.Values) -> gtsam.NonlinearFactorGraph:
         g = gtsam.NonlinearFactorGraph()
@@ -512,18 +523,25 @@ def smooth_with_landmarks(model: ArticulatedModel, camera: Camera, frames: list[
         for j in births.get(fr.frame, []):  # the pixels points were born at
             obs_ids.append(j)
             pix.append(landmarks[j].birth_pixel)
+        prev = frames[i - 1].frame if i else None
         for j in obs_ids:
+            if (j in seen and mode == "fixed-lag" and prev is not None
+                    and last_seen[j] < prev - lag):
+                generation[j] = generation.get(j, 0) + 1
+                seen.discard(j)
             if j not in seen:
                 seen.add(j)
-                values.insert(L(j), np.zeros(2))
-                g.push_back(gtsam.PriorFactorVector(L(j), np.zeros(2), lm_noise))
+                values.insert(L(key_id(j)), np.zeros(2))
+                g.push_back(gtsam.PriorFactorVector(L(key_id(j)), np.zeros(2), lm_noise))
+            last_seen[j] = fr.frame
+        keyed = [key_id(j) for j in obs_ids]
         if obs_ids or fr.edges:
             r = np.array([row[j] for j in obs_ids], int)
             err = LandmarkFrameError(model, camera, parts[r], p0[r], bases[r],
                                      np.array(pix, float).reshape(-1, 2), fr.edges, sigma_px,
                                      fr.guess.pose, fr.guess.dofs)
-            g.push_back(landmark_frame_factor(err, fr.frame, obs_ids))
-        return g, obs_ids
+            g.push_back(landmark_frame_factor(err, fr.frame, keyed))
+        return g, keyed
 
     def read(values, marginals, f, cov=None):
         keys = frame_keys(f, k)
@@ -542,7 +560,7 @@ def smooth_with_landmarks(model: ArticulatedModel, camera: Camera, frames: list[
             graph.push_back(g)
             if progress:
                 progress()
-        lm_keys = [L(j) for j in ids]
+        lm_keys = [L(key_id(int(j))) for j in ids]
         if solver == "schur":
             result, info = schur_levenberg_marquardt(graph, values, [fr.frame for fr in frames],
                                                      k, lm_keys)

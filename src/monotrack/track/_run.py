@@ -50,7 +50,12 @@ def pose_header(model: ArticulatedModel) -> list[str]:
 
 def pose_row(frame: int, time: float, pose, dofs, velocity, status: str, n_points: int,
              n_limbs: int, rms_px: float) -> list[str]:
+    """One ``poses.csv`` row; a ``lost`` frame's pose, DOFs and velocities are NaN (the
+    tracker has no estimate of it, only an extrapolation, which is not written)."""
     rvec, tvec = rvec_tvec_from_pose3(pose)
+    if status == "lost":
+        rvec, tvec = np.full(3, np.nan), np.full(3, np.nan)
+        dofs, velocity = np.full(len(dofs), np.nan), np.full(len(velocity), np.nan)
     f = "%.9g"
     return ([str(int(frame)), f % time] + [f % v for v in rvec] + [f % v for v in tvec]
             + [f % v for v in dofs] + [status, str(int(n_points)), str(int(n_limbs)),
@@ -59,19 +64,29 @@ def pose_row(frame: int, time: float, pose, dofs, velocity, status: str, n_point
 
 
 def save_matches(path: Path, model: ArticulatedModel, points: list[PointMatch],
-                 edges: list[EdgeMatch], point_tracks: list | None = None) -> None:
+                 edges: list[EdgeMatch], point_tracks: list | None = None,
+                 keypoints: list | None = None) -> None:
     """One frame's matches as an ``.npz`` (part indices, model points, pixels).
 
     With ``point_tracks`` (one ``(id, born, normal_model)`` per point match, as in
     :attr:`FrameResult.point_tracks`) also ``point_id``, ``point_born`` and ``point_normal``: which
     texture point each match is, the frame it was taken in and its surface normal (for the
-    landmark smoother).
+    landmark smoother). With ``keypoints`` (:class:`monotrack.solve.KeypointMatch`) also
+    ``keypoint_name``, ``keypoint_part``, ``keypoint_model``, ``keypoint_pixel`` and
+    ``keypoint_sigma`` (pixels).
     """
     extra = {}
+    if keypoints:
+        extra.update(keypoint_name=np.array([m.name for m in keypoints], dtype=str),
+                     keypoint_part=np.array([model.part_index(m.part) for m in keypoints],
+                                            dtype=np.int16),
+                     keypoint_model=np.array([m.point_model for m in keypoints], float),
+                     keypoint_pixel=np.array([m.pixel for m in keypoints], float),
+                     keypoint_sigma=np.array([m.sigma_px for m in keypoints], float))
     if point_tracks is not None:
         if len(point_tracks) != len(points):
             raise ValueError(f"{len(point_tracks)} point tracks for {len(points)} point matches")
-        extra = dict(point_id=np.array([t[0] for t in point_tracks], dtype=np.int64),
+        extra.update(point_id=np.array([t[0] for t in point_tracks], dtype=np.int64),
                      point_born=np.array([t[1] for t in point_tracks], dtype=np.int64),
                      point_normal=np.array([t[2] for t in point_tracks], float).reshape(-1, 3))
     np.savez(path, **extra,
@@ -81,6 +96,25 @@ def save_matches(path: Path, model: ArticulatedModel, points: list[PointMatch],
              edge_part=np.array([model.part_index(m.part) for m in edges], dtype=np.int16),
              edge_model=np.array([[m.end_model_a, m.end_model_b] for m in edges]).reshape(-1, 2, 3),
              edge_pixel=np.array([[m.pixel_a, m.pixel_b] for m in edges]).reshape(-1, 2, 2))
+
+
+def load_frame_keypoints(path: Path, model: ArticulatedModel) -> list:
+    """The keypoint matches :func:`save_matches` stored (empty when there are none)."""
+    from monotrack.solve import KeypointMatch
+
+    try:
+        d = np.load(path)
+        if "keypoint_name" not in d:
+            return []
+        names = model.part_names
+        out = [KeypointMatch(str(n), names[int(p)], np.asarray(m, float), np.asarray(px, float),
+                             float(sg))
+               for n, p, m, px, sg in zip(d["keypoint_name"], d["keypoint_part"],
+                                          d["keypoint_model"], d["keypoint_pixel"],
+                                          d["keypoint_sigma"])]
+    except (OSError, KeyError, ValueError, IndexError) as exc:
+        raise InputError(f"cannot read stored keypoints ({exc})", path) from None
+    return out
 
 
 def load_matches(path: Path, model: ArticulatedModel) -> tuple[list[PointMatch], list[EdgeMatch]]:
@@ -226,7 +260,7 @@ def track_video(video: str | Path, model: ArticulatedModel, camera: Camera, init
                 mode: str = "filter", lag: int | None = None,
                 config: TrackerConfig | None = None, overlay: str | Path | None = None,
                 progress: bool = True, store_matches: bool = True,
-                resume: bool = False) -> dict:
+                resume: bool = False, detections=None) -> dict:
     """Track a video from its initial pose and write OUT (see the module docstring).
 
     Parameters
@@ -260,6 +294,10 @@ def track_video(video: str | Path, model: ArticulatedModel, camera: Camera, init
     resume : bool
         Continue an interrupted run in ``out`` from its last checkpoint (written after every
         frame); the result is the same as an uninterrupted run's.
+    detections : monotrack.detect.DetectionTrack, optional
+        A person detector's keypoints and masks per frame (``monotrack detect``): keypoint
+        factors, mask-selected limbs and texture points, and the agreement checks of
+        ``tracked`` (docs/tracker.md, "Real video").
 
     Returns
     -------
@@ -355,15 +393,17 @@ def track_video(video: str | Path, model: ArticulatedModel, camera: Camera, init
     with stream.open("a", buffering=1) as fh, cov_bin.open("ab") as cb:
         try:
             for idx, image in reader.frames(start, end):
+                det = detections.detection(idx) if detections is not None else None
                 if idx == first_frame and not resume:
-                    r = tracker.initialize(idx, image, init.cam_T_model, init.dofs, init.pixels)
+                    r = tracker.initialize(idx, image, init.cam_T_model, init.dofs, init.pixels,
+                                           detection=det)
                 else:
-                    r = tracker.step(idx, image)
+                    r = tracker.step(idx, image, det)
                 n_done += 1
                 s = r.state
                 if store_matches:
                     save_matches(matches_dir / f"{idx:05d}.npz", model, r.point_matches,
-                                 r.edge_matches, r.point_tracks)
+                                 r.edge_matches, r.point_tracks, r.keypoint_matches)
                 cb.write(np.ascontiguousarray(s.covariance[:d, :d]).tobytes())
                 cb.write(np.ascontiguousarray(s.covariance[d:, d:]).tobytes())
                 cb.flush()
@@ -379,8 +419,10 @@ def track_video(video: str | Path, model: ArticulatedModel, camera: Camera, init
                                     ck, protocol=pickle.HIGHEST_PROTOCOL)
                     os.replace(tmp, ckpt)
                 log.write(f"frame {idx}: {r.status}, points {r.n_points}/{r.n_points_tried}, "
-                          f"limbs {r.n_limbs}/{r.n_limbs_tried}, rms {r.rms_px:.3f} px, "
-                          f"{1000 * r.seconds:.1f} ms\n")
+                          f"limbs {r.n_limbs}/{r.n_limbs_tried}, "
+                          + (f"keypoints {r.n_keypoints}, " if detections is not None else "")
+                          + f"rms {r.rms_px:.3f} px, {1000 * r.seconds:.1f} ms"
+                          + (f" ({r.reason})" if r.reason else "") + "\n")
                 for line in tracker.log:
                     log.write(line + "\n")
                 tracker.log.clear()
@@ -519,8 +561,15 @@ def smooth_tracked(tracked: str | Path, model: ArticulatedModel, mode: str = "ba
         rows[f] = (st, len(pts), len(edges),
                    float(filt.extra["rms_px"][i]) if "rms_px" in filt.extra else float("nan"))
     have_tracks = all(t is not None for _, pts, _, t in stored if pts)
+    keypoints = {f: load_frame_keypoints(matches_dir / f"{f:05d}.npz", model)
+                 for f, *_ in stored}
+    has_keypoints = any(keypoints.values())
+    if has_keypoints and landmarks:
+        raise InputError("the landmark smoother does not take keypoints yet: smooth a run "
+                         "tracked with detections with fixed points (--no-landmarks)",
+                         matches_dir, "keypoint_name")
     if landmarks is None:
-        landmarks = have_tracks
+        landmarks = have_tracks and not has_keypoints
     elif landmarks and not have_tracks:
         raise InputError("the stored matches have no point identities (point_id): track again "
                          "with this version, or smooth without landmarks", matches_dir,
@@ -535,12 +584,21 @@ def smooth_tracked(tracked: str | Path, model: ArticulatedModel, mode: str = "ba
         else:
             est = SequenceEstimator(model.n_dofs, 1.0 / fps, accel, mode=mode, lag=lag,
                                     prior=prior)
+            from monotrack.solve import keypoint_factors
+
+            guess = (prior.pose, prior.dofs)
             for i, (f, pts, edges, _) in enumerate(stored):
-                pose = filt.pose(i)
+                if np.all(np.isfinite(filt.dofs[i])) and np.all(np.isfinite(
+                        filt.pose(i).matrix())):
+                    guess = (filt.pose(i), np.asarray(filt.dofs[i], float))
+                pose, dofs = guess  # a lost row (NaN): start from the last estimate
                 factors = (frame_factors(model, camera, pts, edges, X(f), Q(f), config.sigma_px,
-                                         cam_T_model=pose, dofs=filt.dofs[i])
+                                         cam_T_model=pose, dofs=dofs)
                            if len(pts) + len(edges) else [])
-                est.add_frame(f, factors, initial_guess=(pose, filt.dofs[i]))
+                if keypoints[f]:
+                    factors = factors + keypoint_factors(model, camera, keypoints[f], X(f), Q(f),
+                                                         loss=config.keypoint_loss)
+                est.add_frame(f, factors, initial_guess=(pose, dofs))
                 bar.update()
             est.finalize()
             res = est.results()

@@ -55,6 +55,13 @@ from monotrack.render import render
 from monotrack.solve import EdgeMatch, PointMatch, frame_factors, localize
 from monotrack.solve.motion import Q, X
 from monotrack.track._estimator import FrameState, SequenceEstimator
+from monotrack.track._modalities import (
+    KeypointModality,
+    KeypointSettings,
+    SilhouetteModality,
+    default_keypoint_map,
+    pose_dofs_prior,
+)
 
 __all__ = ["FrameResult", "Tracker", "TrackerConfig", "TrackedSurfacePoint"]
 
@@ -148,6 +155,42 @@ class TrackerConfig:
     reinit_search_factor : float
         The limb search of a re-initialisation is this many times the usual one (the body
         moved while it was not measured).
+    side : {"right", "left"}
+        Which leg of a detected person the model is (picks the detector's keypoints).
+    keypoint_sigma_rel : float
+        Standard deviation of a fully confident keypoint as a fraction of the person's size in
+        the image (the diagonal of the detected keypoints' box); divided by the confidence.
+    keypoint_min_sigma_px : float
+        ... and at least this, pixels.
+    keypoint_min_confidence : float
+        Keypoints less confident than this are not used.
+    keypoint_loss : {"huber", "cauchy", "tukey"}
+        Robust loss of each keypoint (Huber keeps pulling from far: a re-found leg is followed).
+    keypoint_agree_sigmas : float
+        A frame is ``tracked`` only if every used keypoint lies within this many of its
+        standard deviations of the projected landmark.
+    min_keypoints : int
+        Fewer confident keypoints than this and the detection is not used.
+    limb_polarity : {"auto", "dark-body", "any"}
+        Edge polarity of the limbs: ``dark-body`` (dark tights on a light background, the
+        paper's setting), ``any``, or ``auto`` (``any`` when a person mask is given).
+    mask_band_px : float
+        With a person mask, limb edges count only within this distance of its boundary, pixels.
+    min_mask_inside : float
+        With a person mask, a frame is ``tracked`` only if this fraction of the rendered model
+        lies on the mask.
+    dof_limit_margin_deg : float
+        A frame is ``tracked`` only if every DOF is within its limits widened by this, degrees
+        (metres / 100 for translations).
+    max_innovation : float
+        A frame is ``tracked`` only if its estimate lies within this Mahalanobis distance of the
+        prediction (pose and DOFs, under the prediction's covariance): a pose jump the motion
+        model does not allow is not believed.
+    max_position_sigma_m : float
+        ... and if its root position is known to this standard deviation (each axis), metres:
+        the information, not only the residual, decides (three keypoints alone fix no depth).
+    max_dof_sigma_deg : float
+        ... and every DOF to this standard deviation, degrees (metres / 100).
     seed : int
         Seed of every random choice (point draws, RANSAC).
     """
@@ -183,6 +226,20 @@ class TrackerConfig:
     reinit_after: int = 3
     reinit_sigma: tuple[float, float, float] = (3.0, 0.02, 5.0)
     reinit_search_factor: float = 3.0
+    side: str = "right"
+    keypoint_sigma_rel: float = 0.01
+    keypoint_min_sigma_px: float = 2.0
+    keypoint_min_confidence: float = 0.5
+    keypoint_loss: str = "huber"
+    keypoint_agree_sigmas: float = 3.0
+    min_keypoints: int = 2
+    limb_polarity: str = "auto"
+    mask_band_px: float = 12.0
+    min_mask_inside: float = 0.7
+    dof_limit_margin_deg: float = 5.0
+    max_innovation: float = 12.0
+    max_position_sigma_m: float = 0.05
+    max_dof_sigma_deg: float = 20.0
     seed: int = 0
 
     def validate(self) -> "TrackerConfig":
@@ -193,10 +250,30 @@ class TrackerConfig:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise InputError(f"expected a positive integer, got {v!r}", field=name)
         for name in ("min_point_distance", "renew_radius", "limb_segment_px", "limb_search_half",
-                     "sigma_px", "reinit_search_factor"):
+                     "sigma_px", "reinit_search_factor", "keypoint_sigma_rel",
+                     "keypoint_min_sigma_px", "keypoint_agree_sigmas", "mask_band_px",
+                     "max_innovation", "max_position_sigma_m", "max_dof_sigma_deg"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
                 raise InputError(f"expected a positive number, got {v!r}", field=name)
+        if isinstance(self.min_keypoints, bool) or not isinstance(
+                self.min_keypoints, (int, np.integer)) or self.min_keypoints < 1:
+            raise InputError(f"expected a positive integer, got {self.min_keypoints!r}",
+                             field="min_keypoints")
+        for name in ("keypoint_min_confidence", "min_mask_inside"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not (0 <= v <= 1):
+                raise InputError(f"expected a number in [0, 1], got {v!r}", field=name)
+        if not isinstance(self.dof_limit_margin_deg, (int, float)) or not (
+                np.isfinite(self.dof_limit_margin_deg) and self.dof_limit_margin_deg >= 0):
+            raise InputError(f"expected a number >= 0, got {self.dof_limit_margin_deg!r}",
+                             field="dof_limit_margin_deg")
+        for name, allowed in (("side", ("right", "left")),
+                              ("keypoint_loss", ("huber", "cauchy", "tukey")),
+                              ("limb_polarity", ("auto", "dark-body", "any"))):
+            if getattr(self, name) not in allowed:
+                raise InputError(f"expected one of {', '.join(allowed)}, got "
+                                 f"{getattr(self, name)!r}", field=name)
         if not isinstance(self.limb_outline_correction, (bool, np.bool_)):
             raise InputError(f"expected True or False, got {self.limb_outline_correction!r}",
                              field="limb_outline_correction")
@@ -282,6 +359,13 @@ class FrameResult:
     #: per point match: (point id, frame it was taken in, rest-frame surface normal (3,)), the
     #: identity the landmark smoother needs (:mod:`monotrack.track._landmarks`)
     point_tracks: list = field(default_factory=list, repr=False)
+    #: detected keypoints used (monotrack.solve.KeypointMatch), and why a frame is not tracked
+    keypoint_matches: list = field(default_factory=list, repr=False)
+    reason: str = ""
+
+    @property
+    def n_keypoints(self) -> int:
+        return len(self.keypoint_matches)
 
 
 class Tracker:
@@ -299,11 +383,15 @@ class Tracker:
         uses the filter's prediction.
     lag : int, optional
         Fixed-lag window in frames.
+    keypoint_map : dict, optional
+        ``{model landmark: detector keypoint name}`` for detections given to :meth:`step`
+        (default: the hip, knee, ankle (heel, toe) of :attr:`TrackerConfig.side` that the model
+        has landmarks for; none for a model without them).
     """
 
     def __init__(self, model: ArticulatedModel, camera: Camera, fps: float,
                  config: TrackerConfig | None = None, mode: str = "filter",
-                 lag: int | None = None):
+                 lag: int | None = None, keypoint_map: dict[str, str] | None = None):
         if not (isinstance(fps, (int, float)) and np.isfinite(fps) and fps > 0):
             raise InputError(f"expected a positive frame rate, got {fps!r}", field="fps")
         self.model = model
@@ -326,11 +414,24 @@ class Tracker:
         self._last_good_state: FrameState | None = None
         self._first_frame: int | None = None
         self.log: list[str] = []
+        self._person_mask: np.ndarray | None = None
+        self._band_cache: tuple | None = None
+        kmap = default_keypoint_map(model, c.side) if keypoint_map is None else keypoint_map
+        self.keypoints = (KeypointModality(model, camera, kmap, KeypointSettings(
+            c.keypoint_sigma_rel, c.keypoint_min_sigma_px, c.keypoint_min_confidence,
+            c.keypoint_loss, c.keypoint_agree_sigmas, c.min_keypoints)) if kmap else None)
+        self.silhouette = SilhouetteModality(c.mask_band_px, c.min_mask_inside)
+        limits = np.asarray(model.dof_limits, float).reshape(-1, 2)
+        margin = np.array([np.radians(c.dof_limit_margin_deg) if d.type == "rotation"
+                           else c.dof_limit_margin_deg / 100.0 for d in model.dofs])
+        self._limits = (limits[:, 0] - margin, limits[:, 1] + margin) if len(margin) else None
 
     # ------------------------------------------------------------------------ geometry helpers
     def _limb_matches(self, image: np.ndarray, kin, depth: np.ndarray | None,
-                      widen: float = 1.0) -> tuple[list[EdgeMatch], int]:
-        """Limb segments at ``kin`` registered on the image's dark/white steps (all at once)."""
+                      widen: float = 1.0, mask: np.ndarray | None = None
+                      ) -> tuple[list[EdgeMatch], int]:
+        """Limb segments at ``kin`` registered on the image's steps (all at once); with a person
+        ``mask``, edges of either polarity (``limb_polarity``) near its boundary only."""
         c = self.config
         H, W = image.shape
         segs_all, owner, ends, offsets = [], [], [], []
@@ -362,9 +463,14 @@ class Tracker:
                 offsets.append(segs.outline_offsets(c.limb_samples)[inside])
         if not owner:
             return [], 0
+        polarity = c.limb_polarity
+        if polarity == "auto":
+            polarity = "dark-body" if mask is None else "any"
         m = register_limbs(image, np.concatenate(segs_all), self.rng, n_samples=c.limb_samples,
                            search_half=widen * c.limb_search_half,
-                           outline_offsets=np.concatenate(offsets) if offsets else None)
+                           dark_side=1 if polarity == "dark-body" else 0,
+                           outline_offsets=np.concatenate(offsets) if offsets else None,
+                           edge_mask=None if mask is None else self._band(mask))
         out = [EdgeMatch(self.model.part_names[i], self._vertices[i][a], self._vertices[i][b],
                          m.segments[s, 0], m.segments[s, 1])
                for s, (i, (a, b)) in enumerate(zip(owner, ends)) if m.ok[s]]
@@ -505,11 +611,20 @@ class Tracker:
             return full
         return out
 
+    def _band(self, mask: np.ndarray) -> np.ndarray:
+        """The person mask's boundary band (computed once per mask)."""
+        if self._band_cache is None or self._band_cache[0] is not mask:
+            self._band_cache = (mask, self.silhouette.boundary_band(mask))
+        return self._band_cache[1]
+
     def _texture_mask(self, rendering) -> np.ndarray:
         m = rendering.mask.astype(np.uint8)
         r = self.config.point_margin_px
-        return cv2.erode(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-                         ).astype(bool)
+        out = cv2.erode(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+                        ).astype(bool)
+        if self._person_mask is not None:  # texture is taken on the person only
+            out &= SilhouetteModality.binary(self._person_mask)
+        return out
 
     def _select(self, image, rendering, n: int, exclude=None) -> np.ndarray:
         """``n`` well-spread textured pixels on the body (away from ``exclude``)."""
@@ -638,14 +753,19 @@ class Tracker:
     def initialize(self, frame: int, image: np.ndarray, cam_T_model: gtsam.Pose3,
                    dofs: np.ndarray, pixels: np.ndarray | None = None,
                    sigma: tuple[float, float, float] | None = None,
-                   search_factor: float = 1.0) -> FrameResult:
+                   search_factor: float = 1.0, detection=None) -> FrameResult:
         """Register the first frame on its limbs from the operator's pose, then take points.
 
         The operator's pose is a prior (standard deviations :attr:`TrackerConfig.init_sigma`):
         the limbs correct what they observe well (the silhouette's position, scale, in-plane
         angle, knee flexion) and leave the rest (rotations about the segments' long axes, which
         a silhouette barely shows) near the operator's values, instead of letting small limb
-        biases swing them.
+        biases swing them. With a ``detection`` its keypoints join the limbs and its mask
+        selects the limb edges and the texture points.
+
+        The frame is ``tracked`` only if it was measured (enough limbs, or keypoints) and the
+        result is plausible (DOFs inside their limits, keypoints and mask agreeing); otherwise
+        it is ``predicted``: the operator's pose, not confirmed by the image.
 
         Parameters
         ----------
@@ -659,6 +779,8 @@ class Tracker:
             back-projection at the registered pose. Otherwise points are chosen automatically.
         sigma : tuple of float, optional
             The prior's standard deviations (default :attr:`TrackerConfig.init_sigma`).
+        detection : monotrack.detect.PersonDetection, optional
+            The person detector's output on this frame.
         """
         t0 = _time.perf_counter()
         c = self.config
@@ -667,12 +789,15 @@ class Tracker:
             self.model.n_dofs, 1.0 / self.fps, self._accel, mode=self.estimator.mode,
             lag=self.estimator.lag, prior=prior)
         k = self.model.n_dofs
+        mask = self._use_detection(detection)
+        kp = self.keypoints.matches(detection) if self.keypoints is not None else []
         prior_pose = gtsam.PriorFactorPose3(
             X(frame), prior.pose, gtsam.noiseModel.Gaussian.Covariance(prior.covariance[:6, :6]))
         prior_dofs = (gtsam.PriorFactorVector(
             Q(frame), prior.dofs,
             gtsam.noiseModel.Gaussian.Covariance(prior.covariance[6:6 + k, 6:6 + k]))
             if k else None)
+        kp_factors = self.keypoints.factors(kp, X(frame), Q(frame)) if kp else []
         pose, q = cam_T_model, np.asarray(dofs, float)
         edge_matches: list[EdgeMatch] = []
         tried = 0
@@ -680,9 +805,9 @@ class Tracker:
             kin = self.model.kinematics(pose, q)
             rendering = render(self.model, self.camera, pose, q, kinematics=kin)
             widen = search_factor if it < 2 else 1.0
-            found, tried = self._limb_matches(image, kin, rendering.depth, widen)
+            found, tried = self._limb_matches(image, kin, rendering.depth, widen, mask)
             pm, found, _, _ = self._gate((), found, FrameState(pose, q, None, None))
-            if not found:
+            if not found and not kp_factors:
                 break
             try:
                 limb_factors = frame_factors(self.model, self.camera, (), found, X(frame),
@@ -694,7 +819,7 @@ class Tracker:
             graph.push_back(prior_pose)
             if prior_dofs is not None:
                 graph.push_back(prior_dofs)
-            for f in limb_factors:
+            for f in limb_factors + kp_factors:
                 graph.push_back(f)
             values = gtsam.Values()
             values.insert(X(frame), pose)
@@ -708,6 +833,11 @@ class Tracker:
             pose, q = new_pose, new_q
             if step < 1e-5:
                 break
+        if kp and edge_matches and not self.keypoints.agree(kp, pose, q):
+            # the limbs pulled the model off the keypoints (clutter): keypoints and prior only
+            self.log.append(f"frame {frame}: limbs disagree with the keypoints; not used")
+            edge_matches = []
+            pose, q = self._anchor(frame, prior, kp, start=(cam_T_model, np.asarray(dofs, float)))
         rendering = render(self.model, self.camera, pose, q)
         if pixels is not None and len(pixels):
             pts = self._new_points_at(image, rendering, np.asarray(pixels, float), frame)
@@ -719,39 +849,165 @@ class Tracker:
                                                                      c.n_points), frame)
         self.points = PointList(pts, lifetime=c.lifetime, start_frame=frame)
         self._last_rendering = rendering
-        # frame 0's measurement: its limbs, combined with the operator's prior
+        # frame 0's measurement: its limbs and keypoints, combined with the operator's prior
         try:
             factors = frame_factors(self.model, self.camera, (), edge_matches, X(frame),
                                     Q(frame), c.sigma_px, cam_T_model=pose, dofs=q)
         except InputError:
             factors, edge_matches = [], []
-        state = self.estimator.add_frame(frame, factors, initial_guess=(pose, q))
+        measured = len(edge_matches) >= c.min_observations or bool(kp)
+        factors = factors + kp_factors
+        verdict: list[str] = []
+        state, chosen = self.estimator.add_frame_first_accepted(
+            frame, [(factors, (pose, q))] if measured else [],
+            lambda st: self._plausible(st, kp, mask, None, verdict))
+        status = "tracked" if chosen is not None else "predicted"
         self._first_frame = frame
-        self._last_good = frame
+        self._last_good = frame if chosen is not None else frame - 1
         self._last_good_state = state
-        self.log.append(f"frame {frame}: registered on {len(edge_matches)} limbs of {tried}; "
-                        f"{len(pts)} texture points")
-        return FrameResult(frame, state, "tracked", 0, len(edge_matches), 0, tried,
+        if chosen is None:
+            self._last_rendering = render(self.model, self.camera, state.pose, state.dofs)
+        self.log.append(f"frame {frame}: registered on {len(edge_matches)} limbs of {tried}"
+                        + (f" and {len(kp)} keypoints" if kp else "")
+                        + f"; {len(pts)} texture points"
+                        + ("" if chosen is not None else
+                           "; not confirmed: " + (verdict[-1] if verdict else "too few matches")))
+        return FrameResult(frame, state, status, 0, len(edge_matches), 0, tried,
                            self._rms_px(state, (), edge_matches), [], edge_matches,
-                           _time.perf_counter() - t0)
+                           _time.perf_counter() - t0, [], kp if chosen is not None else [],
+                           "" if chosen is not None else (verdict[-1] if verdict else
+                                                          "too few matches"))
 
-    def step(self, frame: int, image: np.ndarray) -> FrameResult:
-        """Track one frame (after :meth:`initialize`)."""
+    # ------------------------------------------------------------------------ verdicts
+    def _use_detection(self, detection) -> np.ndarray | None:
+        """Remember this frame's person mask (None without one)."""
+        mask = None if detection is None else getattr(detection, "mask", None)
+        self._person_mask = mask
+        return mask
+
+    def _plausible(self, state: FrameState, kp, mask, pred: FrameState | None,
+                   why: list[str]) -> bool:
+        """Whether an estimate may be called ``tracked``: DOFs inside their (widened) limits,
+        within :attr:`TrackerConfig.max_innovation` of the prediction, keypoints within their
+        sigmas, and the rendered model on the person mask. A refusal's reason goes to ``why``.
+        """
+        c = self.config
+        if self._limits is not None:
+            lo, hi = self._limits
+            bad = np.flatnonzero((state.dofs < lo) | (state.dofs > hi))
+            if bad.size:
+                i = int(bad[0])
+                why.append(f"{self.model.dof_names[i]} = {np.degrees(state.dofs[i]):.1f} deg "
+                           "is outside its limits")
+                return False
+        if state.covariance is not None:
+            sd = np.sqrt(np.maximum(np.diag(state.covariance), 0.0))
+            # translation sigmas of the root in the camera frame (local coordinates rotate)
+            R = state.pose.rotation().matrix()
+            st = np.sqrt(np.maximum(np.diag(R @ state.covariance[3:6, 3:6] @ R.T), 0.0))
+            if st.max() > c.max_position_sigma_m:
+                why.append(f"its position is known to {1000 * st.max():.0f} mm only")
+                return False
+            k = self.model.n_dofs
+            lim = np.array([np.radians(c.max_dof_sigma_deg) if dd.type == "rotation"
+                            else c.max_dof_sigma_deg / 100.0 for dd in self.model.dofs])
+            bad = np.flatnonzero(sd[6:6 + k] > lim)
+            if bad.size:
+                i = int(bad[0])
+                why.append(f"{self.model.dof_names[i]} is known to "
+                           f"{np.degrees(sd[6 + i]):.0f} deg only")
+                return False
+        if pred is not None and pred.covariance is not None:
+            d = 6 + self.model.n_dofs
+            delta = np.concatenate([pred.pose.localCoordinates(state.pose),
+                                    state.dofs - pred.dofs])
+            P = pred.covariance[:d, :d]
+            try:
+                m2 = float(delta @ np.linalg.solve(P, delta))
+            except np.linalg.LinAlgError:
+                m2 = np.inf
+            if not m2 <= c.max_innovation ** 2:
+                why.append(f"a pose change of {np.sqrt(m2):.1f} sigmas from the prediction")
+                return False
+        if kp and not self.keypoints.agree(kp, state.pose, state.dofs):
+            e = self.keypoints.normalized_errors(kp, state.pose, state.dofs)
+            why.append(f"keypoint {kp[int(np.argmax(e))].name} {e.max():.1f} sigmas off")
+            return False
+        if mask is not None:
+            r = render(self.model, self.camera, state.pose, state.dofs)
+            f = self.silhouette.inside_fraction(r.mask, mask)
+            if f < c.min_mask_inside:
+                why.append(f"only {100 * f:.0f} % of the model on the person mask")
+                return False
+        return True
+
+    def _anchor(self, frame: int, pred: FrameState, kp, start=None
+                ) -> tuple[gtsam.Pose3, np.ndarray]:
+        """The prediction corrected by the keypoints alone (the centre of this frame's searches).
+
+        Solves the prediction's Gaussian on (pose, DOFs) with the keypoint factors and the DOF
+        limits as soft priors; returns the prediction itself if that fails.
+        """
+        from monotrack.solve import dof_prior_factors
+
+        k = self.model.n_dofs
+        d = 6 + k
+        graph = gtsam.NonlinearFactorGraph()
+        graph.push_back(pose_dofs_prior(X(frame), Q(frame), pred.pose, pred.dofs,
+                                        pred.covariance[:d, :d]))
+        for f in self.keypoints.factors(kp, X(frame), Q(frame)):
+            graph.push_back(f)
+        if k:
+            for f in dof_prior_factors(self.model, Q(frame), "limits"):
+                graph.push_back(f)
+        values = gtsam.Values()
+        p0, q0 = (pred.pose, pred.dofs) if start is None else start
+        values.insert(X(frame), p0)
+        if k:
+            values.insert(Q(frame), np.asarray(q0, float))
+        try:
+            r = gtsam.LevenbergMarquardtOptimizer(graph, values).optimize()
+        except RuntimeError:
+            return pred.pose, pred.dofs
+        return r.atPose3(X(frame)), (r.atVector(Q(frame)) if k else np.zeros(0))
+
+    def step(self, frame: int, image: np.ndarray, detection=None) -> FrameResult:
+        """Track one frame (after :meth:`initialize`).
+
+        Parameters
+        ----------
+        frame : int
+        image : ndarray, shape (H, W), uint8
+        detection : monotrack.detect.PersonDetection, optional
+            The person detector's output on this frame: its keypoints become factors (and
+            centre the searches), its mask selects limb edges and texture points.
+        """
         if self.points is None:
             raise InputError("initialize() the tracker on the first frame before step()",
                              field="frame")
         t0 = _time.perf_counter()
         c = self.config
         pred = self.estimator.predict(frame)
-        kin = self.model.kinematics(pred.pose, pred.dofs)
+        mask = self._use_detection(detection)
+        kp = (self.keypoints.matches(detection, near=(pred.pose, pred.dofs))
+              if self.keypoints is not None else [])
+        centre = pred
+        if kp:
+            if frame - self._last_good >= c.reinit_after:
+                r = self._reinitialize(frame, image, t0, detection, kp)
+                if r is not None:
+                    return r
+            a_pose, a_dofs = self._anchor(frame, pred, kp)
+            centre = FrameState(a_pose, a_dofs, pred.velocity, pred.covariance)
+        kin = self.model.kinematics(centre.pose, centre.dofs)
         depth = self._last_rendering.depth if self._last_rendering is not None else None
         # wide search while the velocity is not known yet, or after an unmeasured frame
         early = frame - self._first_frame <= 1 or self._last_good < frame - 1
         pm, n_pt_tried, tracks = self._point_matches(
             image, kin, c.start_search_half if early else c.search_half)
-        em, n_limb_tried = self._limb_matches(image, kin, depth, 2.0 if early else 1.0)
+        em, n_limb_tried = self._limb_matches(image, kin, depth, 2.0 if early else 1.0, mask)
         n_found = len(pm) + len(em)
-        pm, em, loc, kept = self._gate(pm, em, pred)
+        pm, em, loc, kept = self._gate(pm, em, centre)
         tracks = [tracks[i] for i in kept]
         n_obs = len(pm) + len(em)
         # quality of the frame (compare ViSP's projection-error test): enough matches, most of
@@ -765,28 +1021,45 @@ class Tracker:
             r2 = np.concatenate([np.sum(loc.point_residuals_px ** 2, axis=1)[keep[:npt]],
                                  np.sum(loc.edge_residuals_px ** 2, axis=1)[keep[npt:]] / 2])
             quality_ok = bool(np.sqrt(np.mean(r2)) <= c.max_rms_px)
+        if quality_ok and kp and loc is not None and not self.keypoints.agree(
+                kp, loc.cam_T_model, loc.dofs):
+            self.log.append(f"frame {frame}: points and limbs disagree with the keypoints; "
+                            "not used")
+            quality_ok = False
         factors = []
         if quality_ok:
             try:
                 factors = frame_factors(self.model, self.camera, pm, em, X(frame), Q(frame),
-                                        c.sigma_px, cam_T_model=pred.pose, dofs=pred.dofs)
+                                        c.sigma_px, cam_T_model=centre.pose, dofs=centre.dofs)
             except InputError as exc:  # a degenerate match at the prediction
                 self.log.append(f"frame {frame}: not measured ({exc})")
                 quality_ok = False
+        kp_factors = self.keypoints.factors(kp, X(frame), Q(frame)) if kp else []
+        candidates = []
         if quality_ok:
-            guess = (loc.cam_T_model, loc.dofs) if loc is not None else (pred.pose, pred.dofs)
-            state = self.estimator.add_frame(frame, factors, initial_guess=guess)
+            guess = (loc.cam_T_model, loc.dofs) if loc is not None else (centre.pose,
+                                                                         centre.dofs)
+            candidates.append((factors + kp_factors, guess))
+        if kp_factors:
+            candidates.append((kp_factors, (centre.pose, centre.dofs)))
+        verdict: list[str] = []
+        state, chosen = self.estimator.add_frame_first_accepted(
+            frame, candidates, lambda st: self._plausible(st, kp, mask, pred, verdict))
+        if chosen is not None and not (quality_ok and chosen == 0):
+            pm, em, tracks = [], [], []  # keypoints alone measured the frame
+        if chosen is not None:
             status = "tracked"
             self._last_good = frame
             self._last_good_state = state
         else:
-            if frame - self._last_good >= c.reinit_after:
-                r = self._reinitialize(frame, image, t0)
+            if frame - self._last_good >= c.reinit_after and not kp:
+                r = self._reinitialize(frame, image, t0, detection, kp)
                 if r is not None:
                     return r
-            state = self.estimator.add_frame(frame, [], None)
             status = "lost" if frame - self._last_good >= c.lost_after else "predicted"
             pm, em, tracks = [], [], []
+            if verdict:
+                self.log.append(f"frame {frame}: not tracked: {verdict[-1]}")
         rendering = render(self.model, self.camera, state.pose, state.dofs)
         self._last_rendering = rendering
         if status == "tracked":
@@ -795,15 +1068,20 @@ class Tracker:
             self.points.frame = frame  # keep the renewal schedule's clock
         return FrameResult(frame, state, status, len(pm), len(em), n_pt_tried, n_limb_tried,
                            self._rms_px(state, pm, em), pm, em, _time.perf_counter() - t0,
-                           tracks)
+                           tracks, kp if chosen is not None else [],
+                           "" if chosen is not None else (verdict[-1] if verdict else
+                                                          "too few consistent matches"))
 
-    def _reinitialize(self, frame: int, image: np.ndarray, t0: float) -> FrameResult | None:
-        """Re-register near the last good pose after a loss; None when it does not hold.
+    def _reinitialize(self, frame: int, image: np.ndarray, t0: float, detection=None,
+                      kp=()) -> FrameResult | None:
+        """Re-register after a loss; None when it does not hold.
 
         The first-frame procedure (limbs under a prior, then new points) runs from the last
-        tracked state with the wider :attr:`TrackerConfig.reinit_sigma`; it is accepted when
-        enough limbs fit with an RMS residual under :attr:`TrackerConfig.max_rms_px`, else the
-        previous filter and points are kept.
+        tracked state with the wider :attr:`TrackerConfig.reinit_sigma` — or, when keypoints
+        are detected, from the last good pose moved onto them (the leg is re-found where the
+        detector sees it); it is accepted when the frame comes out ``tracked`` with enough limbs
+        (or agreeing keypoints) and an RMS residual under :attr:`TrackerConfig.max_rms_px`,
+        else the previous filter and points are kept.
         """
         c = self.config
         good = self._last_good_state
@@ -811,28 +1089,49 @@ class Tracker:
             return None
         saved = (self.estimator, self.points, self._last_rendering, self._first_frame,
                  self._last_good)
-        r = self.initialize(frame, image, good.pose, good.dofs, sigma=c.reinit_sigma,
-                            search_factor=c.reinit_search_factor)
-        if (r.n_limbs >= c.min_observations and r.rms_px <= c.max_rms_px
-                and r.n_limbs >= 2 * c.min_match_fraction * max(r.n_limbs_tried, 1)):
-            r.status = "tracked"
+        start_pose, start_dofs = good.pose, good.dofs
+        if kp:
+            # the prediction (its covariance grew while the leg was not seen), rotations widened:
+            # the keypoints move it where the leg is; its depth stays what the motion allows
+            # (three keypoints do not fix a depth)
+            pred = self.estimator.predict(frame)
+            d = 6 + self.model.n_dofs
+            P = pred.covariance[:d, :d].copy()
+            wide = np.radians(30.0) ** 2
+            P[:3, :3] += wide * np.eye(3)
+            start_pose, start_dofs = self._anchor(
+                frame, FrameState(pred.pose, pred.dofs, None, P), kp)
+        n_log = len(self.log)
+        r = self.initialize(frame, image, start_pose, start_dofs, sigma=c.reinit_sigma,
+                            search_factor=c.reinit_search_factor, detection=detection)
+        limbs_ok = (r.n_limbs >= c.min_observations and r.rms_px <= c.max_rms_px
+                    and r.n_limbs >= 2 * c.min_match_fraction * max(r.n_limbs_tried, 1))
+        if r.status == "tracked" and (limbs_ok or r.n_keypoints):
             r.seconds = _time.perf_counter() - t0
             self.log.append(f"frame {frame}: lost since frame {saved[4] + 1}; re-initialised on "
-                            f"{r.n_limbs} limbs near the last good pose")
+                            f"{r.n_limbs} limbs" + (f" and {r.n_keypoints} keypoints"
+                                                    if r.n_keypoints else "")
+                            + " near the last good pose")
             return r
         (self.estimator, self.points, self._last_rendering, self._first_frame,
          self._last_good) = saved
-        self.log.pop()  # the failed attempt's registration line
+        del self.log[n_log:]  # the failed attempt's lines
         return None
 
     def run(self, frames: Iterable[tuple[int, np.ndarray]], cam_T_model: gtsam.Pose3,
             dofs: np.ndarray, pixels: np.ndarray | None = None,
-            on_frame: Callable[[FrameResult], None] | None = None) -> list[FrameResult]:
-        """Track a whole sequence of ``(index, image)`` from the operator's first-frame pose."""
+            on_frame: Callable[[FrameResult], None] | None = None,
+            detections=None) -> list[FrameResult]:
+        """Track a whole sequence of ``(index, image)`` from the operator's first-frame pose.
+
+        ``detections``, optional: a callable ``detections(index) -> PersonDetection or None``
+        (e.g. :meth:`monotrack.detect.DetectionTrack.detection`).
+        """
         results = []
         for i, (k, image) in enumerate(frames):
-            r = (self.initialize(k, image, cam_T_model, dofs, pixels) if i == 0
-                 else self.step(k, image))
+            det = detections(k) if detections is not None else None
+            r = (self.initialize(k, image, cam_T_model, dofs, pixels, detection=det) if i == 0
+                 else self.step(k, image, det))
             results.append(r)
             if on_frame is not None:
                 on_frame(r)

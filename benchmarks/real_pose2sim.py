@@ -1,0 +1,227 @@
+"""Real footage: the Pose2Sim demo's right leg tracked from cam04 alone, checked in cam01.
+
+    python benchmarks/real_pose2sim.py --work /tmp/p2s [--start 30 --end 100]
+
+Needs the ``detect`` extra (MediaPipe) and the network once (``pip download pose2sim==0.10.49``,
+cached: monotrack.clips). Steps, each cached in ``--work``:
+
+1. MediaPipe Pose on cam01, cam02 and cam04 (``detections_camNN.npz``).
+2. The subject's thigh and shank: the right hip, knee and ankle triangulated from cam01 + cam02
+   (cam02 runs 1.1 frames after cam01: its detections are interpolated), median lengths over the
+   frames — the "tape measure" of a lab. The shipped leg is scaled to them.
+3. cam04 (7.4 frames after cam01): the first pose from the keypoints of ``--start``
+   (:func:`monotrack.init.init_from_keypoints`), then ``track_video`` with the detections.
+4. The issue's criteria: the fraction of frames ``tracked``; on every tracked frame the largest
+   distance between the projected hip / knee / ankle and the detector's in cam04; the tracked
+   3D leg moved into the world frame and projected into **cam01** (a view the tracker never saw,
+   at the frame 7.4 before), against cam01's detections of the knee and ankle (that checks
+   depth). Printed as one table; ``--json`` writes the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from monotrack.camera import adapt_to_video, load_qualisys
+from monotrack.clips import clip_dir
+from monotrack.detect import DetectionTrack, MediaPipePose, detect_video, load_detections, \
+    save_detections
+from monotrack.init import init_from_keypoints
+from monotrack.io import InitialPose, read_pose_csv
+from monotrack.model import leg_lengths, load_model, save_model, scale_leg
+from monotrack.datasets import shipped_model_path
+from monotrack.track import track_video
+
+DEMO = "Pose2Sim/Demo_SinglePerson"
+#: frame offsets relative to cam01 (issue 14: measured), and cam01/cam02's decode rescaling
+OFFSET = {"cam01": 0.0, "cam02": 1.1, "cam04": 7.4}
+DECODE = {"cam01": ((0.9927, 0.9924), (0.0, 7.3)), "cam02": ((0.9927, 0.9924), (0.0, 7.3))}
+JOINTS = ("hip", "knee", "ankle")
+
+
+def video_frames(path: Path):
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise SystemExit(f"{path}: cannot open the video")
+    i = 0
+    while True:
+        ok, img = cap.read()
+        if not ok:
+            break
+        yield i, img
+        i += 1
+    cap.release()
+
+
+def detections(root: Path, cam: str, work: Path) -> DetectionTrack:
+    out = work / f"detections_{cam}.npz"
+    if out.exists():
+        return load_detections(out)
+    t0 = time.perf_counter()
+    with MediaPipePose(model_complexity=1, segmentation=True) as det:
+        track = detect_video(video_frames(root / DEMO / "videos" / f"{cam}.mp4"), det,
+                             progress=True)
+    print(f"{cam}: detector {len(track) / (time.perf_counter() - t0):.1f} frames/s "
+          "(decoding included)")
+    save_detections(out, track)
+    return track
+
+
+def cameras(root: Path) -> dict:
+    cams = load_qualisys(root / DEMO / "calibration" / "Calib.qca.txt")
+    out = {}
+    for name, (cam, cam_T_world) in cams.items():
+        if name in DECODE:
+            (sx, sy), (ox, oy) = DECODE[name]
+            cam = adapt_to_video(cam, 1080, 1920, scale=(sx, sy), offset=(ox, oy))
+        out[name] = (cam, cam_T_world)
+    return out
+
+
+def keypoints_at(track: DetectionTrack, names, frame: float, min_conf: float = 0.5):
+    """Keypoints at a fractional frame (linear interpolation between the two neighbours)."""
+    f0 = int(np.floor(frame))
+    a = frame - f0
+    out = []
+    for f in (f0, f0 + 1):
+        d = track.detection(f) if 0 <= f < len(track) else None
+        if d is None:
+            return None
+        idx = [list(d.names).index(n) for n in names]
+        if np.min(d.confidence[idx]) < min_conf:
+            return None
+        out.append(np.asarray(d.pixels[idx], float))
+    return (1 - a) * out[0] + a * out[1]
+
+
+def triangulate(cams, tracks, frames01, max_px: float = 8.0) -> dict:
+    """Right-leg joints in the world from cam01 + cam02; per-frame lengths.
+
+    MediaPipe swaps the legs between views at times: for each joint, cam02's right or left
+    keypoint is taken, whichever reprojects better; a frame counts only if all three joints
+    reproject within ``max_px`` in both views (ghost matches of one leg's ankle with the other's
+    lie near the epipolar line and are not all caught: the median is used).
+    """
+    (c1, T1), (c2, T2) = cams["cam01"], cams["cam02"]
+    thigh, shank, reproj = [], [], []
+    for f in frames01:
+        k1 = keypoints_at(tracks["cam01"], [f"right_{j}" for j in JOINTS], f)
+        k2r = keypoints_at(tracks["cam02"], [f"right_{j}" for j in JOINTS], f + OFFSET["cam02"])
+        k2l = keypoints_at(tracks["cam02"], [f"left_{j}" for j in JOINTS], f + OFFSET["cam02"])
+        if k1 is None or k2r is None or k2l is None:
+            continue
+        X, errs = [], []
+        for j in range(3):
+            best = None
+            for k2 in (k2r, k2l):
+                x = cv2.triangulatePoints(T1[:3], T2[:3], c1.normalized_from_pixels(k1[j:j + 1]).T,
+                                          c2.normalized_from_pixels(k2[j:j + 1]).T)
+                x = (x[:3] / x[3]).T
+                e = max(float(np.linalg.norm(c.project(x @ T[:3, :3].T + T[:3, 3])[0][0] - k[j]))
+                        for c, T, k in ((c1, T1, k1), (c2, T2, k2)))
+                if best is None or e < best[0]:
+                    best = (e, x[0])
+            errs.append(best[0])
+            X.append(best[1])
+        reproj += errs
+        if max(errs) > max_px:
+            continue
+        thigh.append(np.linalg.norm(X[1] - X[0]))
+        shank.append(np.linalg.norm(X[2] - X[1]))
+    return {"thigh": np.array(thigh), "shank": np.array(shank), "reproj_px": np.array(reproj)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--work", default="/tmp/monotrack_pose2sim")
+    ap.add_argument("--start", type=int, default=30)
+    ap.add_argument("--end", type=int, default=100)
+    ap.add_argument("--json", help="write the figures here")
+    args = ap.parse_args(argv)
+    work = Path(args.work)
+    work.mkdir(parents=True, exist_ok=True)
+    root = clip_dir("pose2sim")
+    cams = cameras(root)
+    tracks = {c: detections(root, c, work) for c in ("cam01", "cam02", "cam04")}
+
+    # 2. the tape measure: two calibrated views
+    tri = triangulate(cams, tracks, range(20, 99))
+    L = {"thigh": float(np.median(tri["thigh"])), "shank": float(np.median(tri["shank"]))}
+    print(f"subject from cam01 + cam02 ({len(tri['thigh'])} frames): thigh {L['thigh']:.3f} m "
+          f"(SD {tri['thigh'].std():.3f}), shank {L['shank']:.3f} m (SD {tri['shank'].std():.3f}); "
+          f"reprojection median {np.median(tri['reproj_px']):.1f} px")
+    base = load_model(shipped_model_path("leg"))
+    print(f"shipped leg: thigh {leg_lengths(base)['thigh']:.3f} m, shank "
+          f"{leg_lengths(base)['shank']:.3f} m")
+    model = scale_leg(base, thigh=L["thigh"], shank=L["shank"])
+    save_model(model, work / "model" / "model.json")
+
+    # 3. cam04 alone
+    cam04, T04 = cams["cam04"]
+    det0 = tracks["cam04"].detection(args.start)
+    ki = init_from_keypoints(model, cam04, det0, side="right")
+    print(f"init at frame {args.start}: keypoint RMS {ki.rms_px:.1f} px, depth bound "
+          f"{ki.depth_bound_m:.2f} m, hip at {ki.cam_T_model.translation()[2]:.2f} m, knee "
+          f"{np.degrees(ki.dofs[0]):.0f} deg; problems: {ki.problems or 'none'}")
+    init = InitialPose(args.start, ki.cam_T_model, ki.dofs)
+    out = work / "track_cam04"
+    t0 = time.perf_counter()
+    summary = track_video(root / DEMO / "videos" / "cam04.mp4", model, cam04, init, out,
+                          start=args.start, end=args.end, detections=tracks["cam04"],
+                          progress=True, overlay=work / "overlay_cam04.mp4")
+    seconds = time.perf_counter() - t0
+
+    # 4. the criteria
+    poses = read_pose_csv(out / "poses.csv", model.dof_names)
+    status = np.asarray(poses.extra["status"])
+    lm = [model.landmarks[f"{j}_center"] for j in JOINTS]
+    err04, err01 = [], []
+    world_T_cam04 = np.linalg.inv(T04)
+    cam01, T01 = cams["cam01"]
+    for i, f in enumerate(poses.frame):
+        if status[i] != "tracked":
+            continue
+        P = np.array([model.transform_points(m.part, m.point[None], poses.pose(i),
+                                             poses.dofs[i])[0] for m in lm])
+        d = tracks["cam04"].detection(int(f))
+        if d is not None:
+            idx = [list(d.names).index(f"right_{j}") for j in JOINTS]
+            err04.append(float(np.max(np.linalg.norm(cam04.project(P)[0] - d.pixels[idx],
+                                                     axis=1))))
+        Pw = P @ world_T_cam04[:3, :3].T + world_T_cam04[:3, 3]
+        k01 = keypoints_at(tracks["cam01"], ["right_knee", "right_ankle"],
+                           float(f) - OFFSET["cam04"])
+        if k01 is not None:
+            p01 = cam01.project(Pw[1:] @ T01[:3, :3].T + T01[:3, 3])[0]
+            err01.append(float(np.max(np.linalg.norm(p01 - k01, axis=1))))
+    n = len(status)
+    err04, err01 = np.array(err04), np.array(err01)
+    fig = {
+        "frames": int(n), "tracked": int(np.sum(status == "tracked")),
+        "tracked_fraction": float(np.mean(status == "tracked")),
+        "cam04_max_px_median": float(np.median(err04)) if err04.size else None,
+        "cam04_within_15px": float(np.mean(err04 <= 15)) if err04.size else 0.0,
+        "cam01_median_px": float(np.median(err01)) if err01.size else None,
+        "cam01_within_25px": float(np.mean(err01 <= 25)) if err01.size else 0.0,
+        "cam01_frames": int(err01.size),
+        "track_frames_per_second": summary["frames_per_second"], "seconds": seconds,
+        "subject_lengths_m": L,
+    }
+    print(json.dumps(fig, indent=2))
+    print(f"criteria: tracked >= 95 %: {fig['tracked_fraction'] >= 0.95}; every tracked frame "
+          f"within 15 px in cam04: {fig['cam04_within_15px'] == 1.0}; cam01 within 25 px on "
+          f">= 90 % of frames: {fig['cam01_within_25px'] * fig['tracked_fraction'] >= 0.9}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(fig, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,227 @@
+"""Measurement modalities that come from a person detector: keypoints and the person mask.
+
+Each modality owns its matching, its factors, its settings and its part of the verdict on a
+frame (STYLE.md: M3T's modalities, ViSP's features): the :class:`Tracker` asks each for its
+observations at the frame, puts their factors in one graph, and calls a frame ``tracked`` only
+when every modality agrees with the estimate.
+
+- :class:`KeypointModality`: the detector's hip / knee / ankle (heel, toe) tied to the model's
+  landmarks (:class:`monotrack.solve.KeypointMatch`), with a standard deviation per keypoint
+  from the detector's confidence and the person's size in the image, under a robust loss. It
+  also *anchors* a frame: the prediction corrected by the keypoints alone centres the searches
+  of the texture points and limbs, so that a fast or re-found leg is searched where it is.
+- :class:`SilhouetteModality`: the person mask. Limb edges are kept only where they lie on the
+  mask's boundary (the image edges of skin, shorts or jeans can have either polarity against a
+  cluttered room), texture points are taken only inside the mask, and the rendered leg must lie
+  inside the mask for a frame to count.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import gtsam
+import numpy as np
+
+from monotrack.camera import Camera
+from monotrack.errors import InputError
+from monotrack.model import ArticulatedModel
+from monotrack.solve import KeypointMatch, keypoint_factors, keypoint_residuals_px
+
+__all__ = ["KeypointModality", "SilhouetteModality", "default_keypoint_map"]
+
+#: model landmark -> detector keypoint, per side (MediaPipe's names; see monotrack.detect)
+_LEG = {side: {"hip_center": f"{side}_hip", "knee_center": f"{side}_knee",
+               "ankle_center": f"{side}_ankle", "heel": f"{side}_heel",
+               "toe": f"{side}_foot_index"} for side in ("left", "right")}
+
+
+def _swap_sides(keypoint_map: dict[str, str]) -> dict[str, str]:
+    """The same landmarks on the other side's keypoints (``right_knee`` -> ``left_knee``)."""
+    out = {}
+    for lm, kp in keypoint_map.items():
+        if kp.startswith("right_"):
+            out[lm] = "left_" + kp[len("right_"):]
+        elif kp.startswith("left_"):
+            out[lm] = "right_" + kp[len("left_"):]
+        else:
+            return {}
+    return out
+
+
+def default_keypoint_map(model: ArticulatedModel, side: str) -> dict[str, str]:
+    """The detector keypoints of the model's landmarks for one side (``left`` / ``right``).
+
+    Only the landmarks the model has are kept (a leg without a foot has no heel or toe).
+    """
+    if side not in _LEG:
+        raise InputError(f"expected left or right, got {side!r}", None, "side")
+    return {lm: kp for lm, kp in _LEG[side].items() if lm in model.landmarks}
+
+
+@dataclass(frozen=True)
+class KeypointSettings:
+    """Settings of :class:`KeypointModality` (copied from :class:`TrackerConfig`)."""
+
+    sigma_rel: float
+    min_sigma_px: float
+    min_confidence: float
+    loss: str
+    agree_sigmas: float
+    min_keypoints: int
+
+
+class KeypointModality:
+    """Detected keypoints as robust reprojection factors on the model's landmarks.
+
+    Parameters
+    ----------
+    model : ArticulatedModel
+    camera : Camera
+    keypoint_map : dict
+        ``{model landmark name: detector keypoint name}``.
+    settings : KeypointSettings
+    """
+
+    def __init__(self, model: ArticulatedModel, camera: Camera, keypoint_map: dict[str, str],
+                 settings: KeypointSettings):
+        missing = [lm for lm in keypoint_map if lm not in model.landmarks]
+        if missing:
+            raise InputError(f"the model has no landmark {missing[0]!r} (it has "
+                             f"{sorted(model.landmarks)})", None, "keypoint_map")
+        if not keypoint_map:
+            raise InputError("no landmark of the model is matched to a keypoint", None,
+                             "keypoint_map")
+        self.model = model
+        self.camera = camera
+        self.keypoint_map = dict(keypoint_map)
+        self.settings = settings
+
+    def sigma_px(self, detection) -> float:
+        """The base standard deviation of this detection's keypoints: a fraction of the
+        person's size in the image (its keypoints' box diagonal), at least ``min_sigma_px``."""
+        P = np.asarray(detection.pixels, float)
+        P = P[np.isfinite(P).all(axis=1)]
+        diag = float(np.linalg.norm(P.max(axis=0) - P.min(axis=0))) if len(P) >= 2 else 0.0
+        return max(self.settings.min_sigma_px, self.settings.sigma_rel * diag)
+
+    def matches(self, detection, near=None) -> list[KeypointMatch]:
+        """The detection's confident keypoints as matches (none without a detection).
+
+        Detectors swap a person's left and right legs at times (seen from the side the two
+        legs look alike). With ``near = (cam_T_model, dofs)`` (the prediction) the keypoints of
+        the other side are also tried, and the side whose keypoints lie closer to the
+        projected landmarks is taken.
+        """
+        if detection is None:
+            return []
+        out = self._matches(detection, self.keypoint_map)
+        if near is None:
+            return out
+        other = _swap_sides(self.keypoint_map)
+        alt = self._matches(detection, other) if other else []
+        if not alt:
+            return out
+        if not out:
+            return alt
+
+        def score(ms):
+            e = self.normalized_errors(ms, *near)
+            return float(np.median(e)) if len(e) else np.inf
+        return alt if score(alt) < score(out) else out
+
+    def _matches(self, detection, keypoint_map: dict[str, str]) -> list[KeypointMatch]:
+        s = self.settings
+        base = self.sigma_px(detection)
+        names = list(detection.names)
+        out = []
+        for lm_name, kp_name in keypoint_map.items():
+            if kp_name not in names:
+                continue
+            j = names.index(kp_name)
+            px = np.asarray(detection.pixels[j], float)
+            c = float(detection.confidence[j])
+            if not (np.isfinite(px).all() and np.isfinite(c) and c >= s.min_confidence):
+                continue
+            lm = self.model.landmarks[lm_name]
+            out.append(KeypointMatch(lm_name, lm.part, np.asarray(lm.point, float), px,
+                                     base / max(c, 1e-3)))
+        return out if len(out) >= s.min_keypoints else []
+
+    def factors(self, matches: list[KeypointMatch], pose_key: int, dofs_key: int) -> list:
+        return keypoint_factors(self.model, self.camera, matches, pose_key, dofs_key,
+                                loss=self.settings.loss)
+
+    def normalized_errors(self, matches: list[KeypointMatch], cam_T_model, dofs) -> np.ndarray:
+        """Each keypoint's reprojection error over its sigma at a pose, shape (n,) (inf behind
+        the camera)."""
+        if not matches:
+            return np.zeros(0)
+        r = keypoint_residuals_px(self.model, self.camera, matches, cam_T_model, dofs)
+        e = np.linalg.norm(r, axis=1) / np.array([m.sigma_px for m in matches])
+        return np.where(np.isfinite(e), e, np.inf)
+
+    def agree(self, matches: list[KeypointMatch], cam_T_model, dofs) -> bool:
+        """Whether every keypoint lies within ``agree_sigmas`` of its projected landmark."""
+        if not matches:
+            return True
+        return bool(np.all(self.normalized_errors(matches, cam_T_model, dofs)
+                           <= self.settings.agree_sigmas))
+
+
+class SilhouetteModality:
+    """The person mask: where limbs may be, where texture points may be taken, and a check.
+
+    Parameters
+    ----------
+    band_px : float
+        Limb edges count only within this distance of the mask's boundary, pixels.
+    min_inside : float
+        A frame counts only if at least this fraction of the rendered model lies on the mask.
+    """
+
+    def __init__(self, band_px: float, min_inside: float):
+        self.band_px = float(band_px)
+        self.min_inside = float(min_inside)
+
+    @staticmethod
+    def binary(mask: np.ndarray) -> np.ndarray:
+        return np.asarray(mask) >= 0.5
+
+    def boundary_band(self, mask: np.ndarray) -> np.ndarray:
+        """Pixels within ``band_px`` of the mask's boundary, bool (H, W)."""
+        m = self.binary(mask).astype(np.uint8)
+        inside = cv2.distanceTransform(m, cv2.DIST_L2, 3)
+        outside = cv2.distanceTransform(1 - m, cv2.DIST_L2, 3)
+        return np.minimum(np.where(m > 0, inside, outside), 1e9) <= self.band_px
+
+    def inside_fraction(self, rendered_mask: np.ndarray, mask: np.ndarray) -> float:
+        """Fraction of the rendered model's pixels that lie on the person mask (1 if empty)."""
+        r = np.asarray(rendered_mask, bool)
+        n = int(r.sum())
+        if n == 0:
+            return 0.0
+        return float(np.count_nonzero(r & self.binary(mask))) / n
+
+    def agree(self, rendered_mask: np.ndarray, mask: np.ndarray | None) -> bool:
+        return mask is None or self.inside_fraction(rendered_mask, mask) >= self.min_inside
+
+
+def pose_dofs_prior(pose_key: int, dofs_key: int | None, pose: gtsam.Pose3, dofs: np.ndarray,
+                    covariance: np.ndarray) -> gtsam.LinearContainerFactor:
+    """A joint Gaussian on (pose, DOFs) centred on ``(pose, dofs)`` with ``covariance``
+    ((6 + k) square, Pose3 local coordinates then the DOFs), as a linear container factor."""
+    k = len(dofs)
+    cov = 0.5 * (covariance + covariance.T)
+    L = np.linalg.cholesky(cov)
+    R = np.linalg.solve(L, np.eye(cov.shape[0]))
+    values = gtsam.Values()
+    values.insert(pose_key, pose)
+    args = [pose_key, R[:, :6]]
+    if k and dofs_key is not None:
+        values.insert(dofs_key, np.asarray(dofs, float))
+        args += [dofs_key, R[:, 6:]]
+    jf = gtsam.JacobianFactor(*args, np.zeros(cov.shape[0]), gtsam.noiseModel.Unit.Create(
+        cov.shape[0]))
+    return gtsam.LinearContainerFactor(jf, values)

@@ -1,0 +1,172 @@
+"""The tracker with a person detector's keypoints and mask (synthetic truth, a replaying
+detector): keypoint factors, honest status, lost frames as NaN, re-finding, first pose from
+keypoints."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from monotrack import load_camera, load_model
+from monotrack.detect import MEDIAPIPE_POSE_NAMES, PersonDetection
+from monotrack.init import init_from_keypoints
+from monotrack.io import read_init, read_pose_csv
+from monotrack.render import render
+from monotrack.synth import SynthConfig, write_sequence
+from monotrack.track import Tracker, TrackerConfig, track_video
+
+JOINTS = {"hip_center": "right_hip", "knee_center": "right_knee", "ankle_center": "right_ankle"}
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory):
+    d = tmp_path_factory.mktemp("detclip")
+    write_sequence(SynthConfig(frames=40, fps=60.0, seed=5, output="png"), d, overwrite=True)
+    model = load_model(d / "model")
+    camera = load_camera(d / "camera.json")
+    truth = read_pose_csv(d / "truth.csv", model.dof_names)
+    frames = [cv2.imread(str(d / "frames" / f"{k:05d}.png"), 0) for k in range(40)]
+    return d, model, camera, truth, frames
+
+
+def detection_at(model, camera, pose, dofs, *, shift=(0.0, 0.0), noise=0.0, rng=None,
+                 with_mask=True, other_leg_offset=(60.0, 0.0)):
+    """What a good detector would report: the landmarks' projections (+ noise, + shift), the
+    other leg 60 px away, and the rendered silhouette as the person mask."""
+    names = list(MEDIAPIPE_POSE_NAMES)
+    pix = np.full((len(names), 2), np.nan)
+    conf = np.zeros(len(names))
+    for lm, kp in JOINTS.items():
+        m = model.landmarks[lm]
+        p = camera.project(model.transform_points(m.part, m.point[None], pose, dofs))[0][0]
+        p = p + np.asarray(shift) + (rng.normal(0, noise, 2) if noise else 0.0)
+        pix[names.index(kp)] = p
+        conf[names.index(kp)] = 0.95
+        pix[names.index(kp.replace("right", "left"))] = p + other_leg_offset
+        conf[names.index(kp.replace("right", "left"))] = 0.9
+    for extra in ("nose", "right_shoulder"):  # the person is taller than the leg
+        pix[names.index(extra)] = pix[names.index("right_hip")] + [0.0, -250.0]
+        conf[names.index(extra)] = 0.9
+    mask = None
+    if with_mask:
+        r = render(model, camera, pose, dofs)
+        mask = cv2.dilate(r.mask.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(np.float32)
+    return PersonDetection(tuple(names), pix, conf, mask, image_size=(camera.width,
+                                                                     camera.height))
+
+
+def _truth_detections(model, camera, truth, **kw):
+    rng = np.random.default_rng(7)
+    return {int(f): detection_at(model, camera, truth.pose(i), truth.dofs[i], rng=rng, **kw)
+            for i, f in enumerate(truth.frame)}
+
+
+def test_detections_keep_the_tracking_accurate_and_agree(clip):
+    d, model, camera, truth, frames = clip
+    dets = _truth_detections(model, camera, truth, noise=2.0)
+    init = read_init(d / "init.json", model.dof_names)
+    tr = Tracker(model, camera, 60.0)
+    res = tr.run(list(enumerate(frames)), init.cam_T_model, init.dofs,
+                 detections=lambda k: dets[k])
+    assert [r.status for r in res].count("tracked") == 40
+    assert all(r.n_keypoints == 3 for r in res[1:])
+    flex = np.array([r.state.dofs[0] for r in res]) - truth.dofs[:, 0]
+    assert np.degrees(np.sqrt(np.mean(flex ** 2))) < 1.0
+
+
+def test_wrong_keypoints_are_never_reported_tracked(clip):
+    """A detector that jumps 80 px (the other person, a bike tube) on frames 15-19: those
+    frames may be measured by the points and limbs alone, but never with those keypoints."""
+    d, model, camera, truth, frames = clip
+    dets = _truth_detections(model, camera, truth, noise=1.0)
+    for f in range(15, 20):
+        i = f
+        dets[f] = detection_at(model, camera, truth.pose(i), truth.dofs[i], shift=(80.0, 40.0),
+                               other_leg_offset=(200.0, 0.0))
+    init = read_init(d / "init.json", model.dof_names)
+    res = Tracker(model, camera, 60.0).run(list(enumerate(frames)), init.cam_T_model,
+                                           init.dofs, detections=lambda k: dets[k])
+    for r in res[15:20]:
+        assert r.status != "tracked" or r.n_keypoints == 0, (r.frame, r.status)
+        assert r.reason or r.status != "tracked"
+    # after the detector recovers the leg is tracked again within a few frames
+    assert all(r.status == "tracked" for r in res[24:])
+
+
+def test_implausible_start_is_not_called_tracked(clip):
+    """A knee of 10 rad (issue 18) is outside its limits: frame 0 is not confirmed, and no frame
+    is tracked at such a pose."""
+    d, model, camera, truth, frames = clip
+    init = read_init(d / "init.json", model.dof_names)
+    dofs = np.array(init.dofs, float)
+    dofs[0] = 10.0
+    res = Tracker(model, camera, 60.0).run(list(enumerate(frames[:6])), init.cam_T_model, dofs)
+    lo, hi = np.asarray(model.dof_limits)[0]
+    for r in res:
+        if r.status == "tracked":
+            assert lo - 0.1 <= r.state.dofs[0] <= hi + 0.1
+    assert res[0].status != "tracked"
+
+
+def test_blackout_gives_lost_nan_rows_and_tracking_resumes(clip, tmp_path):
+    d, model, camera, truth, frames = clip
+    dets = _truth_detections(model, camera, truth, noise=1.0)
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for k, img in enumerate(frames):
+        if 10 <= k < 24:       # 14 black frames, no detection
+            img = np.zeros_like(img)
+            dets[k] = None
+        cv2.imwrite(str(folder / f"{k:05d}.png"), img)
+
+    class Dets:
+        def detection(self, k):
+            return dets[k]
+
+    init = read_init(d / "init.json", model.dof_names)
+    out = tmp_path / "out"
+    track_video(folder, model, camera, init, out, fps=60.0, progress=False, detections=Dets())
+    est = read_pose_csv(out / "poses.csv", model.dof_names)
+    status = list(est.extra["status"])
+    assert status[:10] == ["tracked"] * 10
+    assert all(s != "tracked" for s in status[10:24])
+    lost = [i for i, s in enumerate(status) if s == "lost"]
+    assert lost and all(np.isnan(est.dofs[i]).all() and np.isnan(est.tvec[i]).all()
+                        for i in lost)
+    assert all(np.isfinite(est.dofs[i]).all() for i, s in enumerate(status) if s != "lost")
+    # the view is back at 24: tracked again within 10 frames, and right
+    back = [i for i in range(24, 40) if status[i] == "tracked"]
+    assert back and back[0] <= 33
+    for i in back:
+        assert abs(np.degrees(est.dofs[i][0] - truth.dofs[i][0])) < 3.0
+    # the keypoints are stored with the matches
+    z = np.load(out / "matches" / "00005.npz")
+    assert list(z["keypoint_name"]) == list(JOINTS)
+    log = (out / "tracking.log").read_text()
+    assert "keypoints 3" in log
+
+
+def test_first_pose_from_keypoints_alone(clip):
+    """No clicks: the hip, knee and ankle and the model's lengths place the leg."""
+    d, model, camera, truth, frames = clip
+    for i in (0, 20):
+        det = detection_at(model, camera, truth.pose(i), truth.dofs[i])
+        ki = init_from_keypoints(model, camera, det)
+        assert ki.rms_px < 2.0
+        assert ki.problems == []
+        flex_err = np.degrees(abs(ki.dofs[0] - truth.dofs[i][0]))
+        z_err = abs(ki.cam_T_model.translation()[2] - truth.pose(i).translation()[2])
+        # one view of three points: the depth is the length bound's (the truth's segments are
+        # near the image plane here), the flexion follows
+        assert z_err < 0.15 * truth.pose(i).translation()[2], z_err
+        assert flex_err < 15.0, flex_err
+
+
+def test_a_tracker_without_landmarks_ignores_detections(clip):
+    d, model, camera, truth, frames = clip
+    from monotrack.model import ArticulatedModel
+
+    bare = ArticulatedModel(model.name, list(model.parts.values()), model.dofs, [])
+    tr = Tracker(bare, camera, 60.0, TrackerConfig())
+    assert tr.keypoints is None
