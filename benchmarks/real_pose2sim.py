@@ -144,6 +144,7 @@ def main(argv=None) -> int:
     ap.add_argument("--start", type=int, default=30)
     ap.add_argument("--end", type=int, default=100)
     ap.add_argument("--json", help="write the figures here")
+    ap.add_argument("--limb-search", type=float, help="limb search half width, pixels")
     args = ap.parse_args(argv)
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
@@ -173,8 +174,13 @@ def main(argv=None) -> int:
     init = InitialPose(args.start, ki.cam_T_model, ki.dofs)
     out = work / "track_cam04"
     t0 = time.perf_counter()
+    from monotrack.track import TrackerConfig
+
+    config = TrackerConfig() if args.limb_search is None else TrackerConfig(
+        limb_search_half=args.limb_search)
     summary = track_video(root / DEMO / "videos" / "cam04.mp4", model, cam04, init, out,
                           start=args.start, end=args.end, detections=tracks["cam04"],
+                          config=config,
                           progress=True, overlay=work / "overlay_cam04.mp4")
     seconds = time.perf_counter() - t0
 
@@ -196,11 +202,17 @@ def main(argv=None) -> int:
             err04.append(float(np.max(np.linalg.norm(cam04.project(P)[0] - d.pixels[idx],
                                                      axis=1))))
         Pw = P @ world_T_cam04[:3, :3].T + world_T_cam04[:3, 3]
-        k01 = keypoints_at(tracks["cam01"], ["right_knee", "right_ankle"],
-                           float(f) - OFFSET["cam04"])
-        if k01 is not None:
-            p01 = cam01.project(Pw[1:] @ T01[:3, :3].T + T01[:3, 3])[0]
-            err01.append(float(np.max(np.linalg.norm(p01 - k01, axis=1))))
+        # MediaPipe labels the legs left / right inconsistently between views: the nearer of
+        # cam01's two legs is the right one
+        p01 = cam01.project(Pw[1:] @ T01[:3, :3].T + T01[:3, 3])[0]
+        e = []
+        for side in ("right", "left"):
+            k01 = keypoints_at(tracks["cam01"], [f"{side}_knee", f"{side}_ankle"],
+                               float(f) - OFFSET["cam04"])
+            if k01 is not None:
+                e.append(float(np.max(np.linalg.norm(p01 - k01, axis=1))))
+        if e:
+            err01.append(min(e))
     n = len(status)
     err04, err01 = np.array(err04), np.array(err01)
     fig = {

@@ -190,7 +190,12 @@ class TrackerConfig:
         ... and if its root position is known to this standard deviation (each axis), metres:
         the information, not only the residual, decides (three keypoints alone fix no depth).
     max_dof_sigma_deg : float
-        ... and every DOF to this standard deviation, degrees (metres / 100).
+        ... and the DOFs of :attr:`required_dofs` to this standard deviation, degrees
+        (metres / 100).
+    required_dofs : tuple of str
+        The DOFs a frame must measure to be ``tracked`` (default the knee's flexion: what three
+        keypoints see; its internal rotation and varus-valgus are weakly observed from one
+        view and only reported). A model without any of them requires all its DOFs.
     seed : int
         Seed of every random choice (point draws, RANSAC).
     """
@@ -240,6 +245,7 @@ class TrackerConfig:
     max_innovation: float = 12.0
     max_position_sigma_m: float = 0.05
     max_dof_sigma_deg: float = 20.0
+    required_dofs: tuple[str, ...] = ("knee_flexion",)
     seed: int = 0
 
     def validate(self) -> "TrackerConfig":
@@ -268,6 +274,10 @@ class TrackerConfig:
                 np.isfinite(self.dof_limit_margin_deg) and self.dof_limit_margin_deg >= 0):
             raise InputError(f"expected a number >= 0, got {self.dof_limit_margin_deg!r}",
                              field="dof_limit_margin_deg")
+        if not (isinstance(self.required_dofs, (tuple, list))
+                and all(isinstance(n, str) for n in self.required_dofs)):
+            raise InputError(f"expected a tuple of DOF names, got {self.required_dofs!r}",
+                             field="required_dofs")
         for name, allowed in (("side", ("right", "left")),
                               ("keypoint_loss", ("huber", "cauchy", "tukey")),
                               ("limb_polarity", ("auto", "dark-body", "any"))):
@@ -425,6 +435,8 @@ class Tracker:
         margin = np.array([np.radians(c.dof_limit_margin_deg) if d.type == "rotation"
                            else c.dof_limit_margin_deg / 100.0 for d in model.dofs])
         self._limits = (limits[:, 0] - margin, limits[:, 1] + margin) if len(margin) else None
+        req = [model.dof_index(n) for n in c.required_dofs if n in model.dof_names]
+        self._required = np.array(req if req else range(model.n_dofs), dtype=int)
 
     # ------------------------------------------------------------------------ geometry helpers
     def _limb_matches(self, image: np.ndarray, kin, depth: np.ndarray | None,
@@ -911,8 +923,8 @@ class Tracker:
             k = self.model.n_dofs
             lim = np.array([np.radians(c.max_dof_sigma_deg) if dd.type == "rotation"
                             else c.max_dof_sigma_deg / 100.0 for dd in self.model.dofs])
-            bad = np.flatnonzero(sd[6:6 + k] > lim)
-            if bad.size:
+            bad = [i for i in self._required if sd[6 + i] > lim[i]]
+            if bad:
                 i = int(bad[0])
                 why.append(f"{self.model.dof_names[i]} is known to "
                            f"{np.degrees(sd[6 + i]):.0f} deg only")
