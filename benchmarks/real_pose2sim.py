@@ -144,7 +144,9 @@ def main(argv=None) -> int:
     ap.add_argument("--start", type=int, default=30)
     ap.add_argument("--end", type=int, default=100)
     ap.add_argument("--json", help="write the figures here")
-    ap.add_argument("--limb-search", type=float, help="limb search half width, pixels")
+    ap.add_argument("--working-width", type=int, help="track at this width (pixels)")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="a TrackerConfig setting (repeatable), e.g. --set keypoint_sigma_rel=0.005")
     args = ap.parse_args(argv)
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
@@ -176,11 +178,16 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     from monotrack.track import TrackerConfig
 
-    config = TrackerConfig() if args.limb_search is None else TrackerConfig(
-        limb_search_half=args.limb_search)
+    kw = {}
+    for item in args.set:
+        key, _, value = item.partition("=")
+        default = getattr(TrackerConfig(), key)
+        kw[key] = (tuple(json.loads(value)) if isinstance(default, tuple)
+                   else type(default)(value))
+    config = TrackerConfig(**kw).validate()
     summary = track_video(root / DEMO / "videos" / "cam04.mp4", model, cam04, init, out,
                           start=args.start, end=args.end, detections=tracks["cam04"],
-                          config=config,
+                          config=config, working_width=args.working_width,
                           progress=True, overlay=work / "overlay_cam04.mp4")
     seconds = time.perf_counter() - t0
 

@@ -465,3 +465,273 @@ def test_mediapipe_on_cam04(cam04, tmp_path):
         assert hip[1] < knee[1] < ankle[1]  # standing: image v grows downwards
         assert d.mask_at(knee) > 0.5
         assert 0 <= d.box[0] < knee[0] < d.box[2] <= 1088
+
+
+# --- the person chosen by a box -------------------------------------------------------------
+
+BLOB_NAMES = ("top_left", "top_right", "bottom_left", "bottom_right", "centre")
+
+
+class BlobDetector:
+    """A detector that finds the bright pixels (> 128) of its input: their bounding box's
+    corners and centre as keypoints (pixels of the input it was given), the bright pixels as
+    mask. Records the shapes of the images it was given."""
+
+    names = BLOB_NAMES
+    description = "blob"
+
+    def __init__(self, mask=True):
+        self.shapes = []
+        self.with_mask = mask
+
+    def __call__(self, image):
+        self.shapes.append(image.shape)
+        grey = image if image.ndim == 2 else image.max(axis=2)
+        on = grey > 128
+        if not on.any():
+            return None
+        rows, cols = np.flatnonzero(on.any(axis=1)), np.flatnonzero(on.any(axis=0))
+        u0, u1, v0, v1 = cols[0], cols[-1], rows[0], rows[-1]
+        pixels = [[u0, v0], [u1, v0], [u0, v1], [u1, v1], [(u0 + u1) / 2, (v0 + v1) / 2]]
+        return PersonDetection(self.names, pixels, np.ones(5),
+                               on.astype(np.float32) if self.with_mask else None)
+
+    def reset(self):
+        pass
+
+
+class FixedCropDetector:
+    """Returns the same keypoints, in the coordinates of whatever image it is given, and a mask
+    that is 1 on the input's top-left quarter; keeps the images."""
+
+    names = ("a", "b", "c", "d")
+
+    def __init__(self):
+        self.images = []
+
+    def __call__(self, image):
+        self.images.append(image.copy())
+        mask = np.zeros(image.shape[:2], np.float32)
+        mask[:image.shape[0] // 2, :image.shape[1] // 2] = 1.0
+        return PersonDetection(self.names, [[5, 7], [0, 0], [59, 59], [-3, 70]], np.ones(4),
+                               mask)
+
+    def reset(self):
+        pass
+
+
+def test_box_crop_is_the_square_around_the_grown_box():
+    from monotrack.detect import box_crop
+
+    # 40 x 40 box: each side grown by 0.25 x 40 = 10 -> (40, 10, 100, 70), a 60 px square
+    # spanning u in [c0 - 0.5, c0 + 59.5]: centred on u = 70 within the half pixel that an
+    # even side cannot split (ties go right / down)
+    assert box_crop((50, 20, 90, 60)) == (41, 11, 60)
+    # a tall box: the square's side is the grown height (100 + 2 x 25), centred on the box
+    c0, r0, side = box_crop((0, 0, 20, 100), margin=0.25)
+    assert side == 150 and r0 == -24 and c0 == -64  # reaches outside the image: padded black
+    assert box_crop((5, 5, 6, 6))[2] == 32  # at least MIN_CROP
+
+
+def test_box_crop_maps_keypoints_and_mask_back_to_the_image():
+    rng = np.random.default_rng(3)
+    image = rng.integers(0, 255, size=(100, 200, 3), dtype=np.uint8)
+    box = (50, 20, 90, 60)  # crop columns 41..100, rows 11..70 (box_crop above)
+    for side in (60, 120):  # detector input at the crop's size, and upsampled twice
+        det = FixedCropDetector()
+        track = detect_video([(0, image)], det, progress=False, box=box, crop_side=side,
+                             mask_side=1000)
+        assert det.images[0].shape == (side, side, 3)
+        k = side / 60
+        # input pixel p -> image pixel 41 + (p + 0.5) / k - 0.5 (edges onto edges)
+        want = (np.array([[5, 7], [0, 0], [59, 59], [-3, 70]]) + 0.5) / k - 0.5 + (41, 11)
+        assert np.allclose(track.pixels[0], want)
+        if side == 60:
+            assert np.array_equal(det.images[0], image[11:71, 41:101])  # the crop itself
+            assert np.array_equal(want, [[46, 18], [41, 11], [100, 70], [38, 81]])
+        # the mask: the crop's top-left quarter (columns 41..70, rows 11..40) in the image
+        m = track.mask(0)
+        assert m.shape == (100, 200)
+        assert m[11:41, 41:71].min() > 0.99
+        assert m[:, :41].max() == 0 and m[:11].max() == 0 and m[42:].max() == 0
+        assert m[:, 72:].max() == 0
+        assert np.array_equal(track.boxes, [box])
+        assert track.detector.endswith("; person box (50, 20, 90, 60) at frame 0, margin 0.25")
+
+
+def test_box_crop_pads_black_outside_the_image():
+    image = np.full((100, 200, 3), 255, np.uint8)
+    det = FixedCropDetector()
+    detect_video([(0, image)], det, progress=False, box=(0, 0, 40, 40), crop_side=60)
+    # grown box (-10, -10, 50, 50): crop columns / rows -9 .. 50, the first 9 outside the image
+    img = det.images[0]
+    assert img[:9].max() == 0 and img[:, :9].max() == 0 and img[9:, 9:].min() == 255
+
+
+def _walk(n=16, lost=(7,)):
+    """A 320 x 120 video: a 20 x 60 px bright "person" walking right 8 px a frame from u = 20
+    (missing on the frames ``lost``), and a still bright "other person" at u 280..299."""
+    frames, truth = [], []
+    for i in range(n):
+        img = np.zeros((120, 320, 3), np.uint8)
+        u0 = 20 + 8 * i
+        if i not in lost:
+            img[30:90, u0:u0 + 20] = 255
+        img[20:100, 280:300] = 200
+        frames.append((i, img))
+        truth.append((u0, 30, u0 + 19, 89))  # the bright pixels' centres
+    return frames, np.array(truth, float)
+
+
+def test_box_follows_the_person_and_ignores_the_other():
+    frames, truth = _walk()
+    # without a box the blob detector takes both "people"
+    whole = detect_video(frames, BlobDetector(), progress=False)
+    assert whole.pixels[0, 1, 0] == 299 and whole.boxes is None
+    det = BlobDetector()
+    track = detect_video(frames, det, progress=False, box=(15, 25, 45, 95), crop_side=64)
+    assert all(s == (64, 64, 3) for s in det.shapes)
+    for i in range(len(frames)):
+        if i == 7:  # lost: no person, and the next box is this one widened by 5 % each way
+            assert not track.found[i]
+            b = track.boxes[7]
+            d = 0.05 * max(b[2] - b[0], b[3] - b[1])
+            assert np.allclose(track.boxes[8], b + (-d, -d, d, d))
+            continue
+        u0, v0, u1, v1 = truth[i]
+        # the corners, through a crop resized to 64 px (about 1 px of interpolation)
+        assert np.allclose(track.pixels[i, :4], [[u0, v0], [u1, v0], [u0, v1], [u1, v1]],
+                           atol=1.5), i
+        assert track.pixels[i, :, 0].max() < 280  # never the other person
+        # the box follows: frame i's box is made from the detections up to frame i - 1, so at
+        # 8 px a frame its centre lags the person's by 8 / box_smoothing = 16 px once settled
+        if 2 <= i < 7 or i >= 10:
+            centre = 0.5 * (track.boxes[i, 0] + track.boxes[i, 2])
+            assert 0 < 0.5 * (u0 + u1) - centre < 18, i
+    assert track.masks is not None and track.mask(3)[60, int(truth[3, 0]) + 10] > 0.9
+
+
+def test_lost_box_grows_at_most_twice():
+    frames, _ = _walk(n=30, lost=range(1, 30))
+    track = detect_video(frames, BlobDetector(), progress=False, box=(15, 25, 45, 95),
+                         crop_side=64)
+    first = track.boxes[1]  # followed the person on frame 0
+    sides = np.maximum(track.boxes[:, 2] - track.boxes[:, 0], track.boxes[:, 3] - track.boxes[:, 1])
+    assert np.all(np.diff(sides[1:]) >= 0) and sides[-1] > sides[1]
+    assert sides.max() <= 2 * max(first[2] - first[0], first[3] - first[1]) + 1e-9
+    assert not track.found[1:].any()
+
+
+def test_box_frame_and_box_errors(tmp_path):
+    frames, _ = _walk(n=6)
+    track = detect_video(frames, BlobDetector(), progress=False, box=(39, 25, 69, 95),
+                         box_frame=3, crop_side=64)
+    assert not track.found[:3].any() and track.found[3:].all()
+    assert np.isnan(track.boxes[:3]).all() and np.array_equal(track.boxes[3], [39, 25, 69, 95])
+    back = load_detections(save_detections(tmp_path / "d.npz", track))
+    assert back.boxes.tobytes() == track.boxes.tobytes()
+    for kwargs, field in [(dict(box=(10, 10, 5, 20)), "box"),
+                          (dict(box=(1000, 0, 1100, 50)), "box"),
+                          (dict(box=(1, 2, 3)), "box"),
+                          (dict(box=(1, 2, np.nan, 4)), "box"),
+                          (dict(box_frame=2), "box_frame"),
+                          (dict(box=(10, 10, 50, 50), box_frame=9), "box_frame"),
+                          (dict(box=(10, 10, 50, 50), box_margin=-1), "box_margin"),
+                          (dict(box=(10, 10, 50, 50), crop_side=4), "crop_side")]:
+        with pytest.raises(InputError) as info:
+            detect_video(frames, BlobDetector(), progress=False, **kwargs)
+        assert info.value.field == field, kwargs
+
+
+def test_boxes_in_the_file_are_optional_and_validated(tmp_path):
+    # a file written before boxes existed (the fake track has none) loads with boxes None
+    path, arrays = _write_modified(tmp_path)
+    assert "boxes" not in arrays and load_detections(path).boxes is None
+    good = np.tile([1.0, 2.0, 30.0, 40.0], (F, 1))
+    good[0] = np.nan
+    path, _ = _write_modified(tmp_path, boxes=good)
+    assert np.array_equal(load_detections(path).boxes, good, equal_nan=True)
+    half = good.copy()
+    half[1, 2] = np.nan
+    flipped = good.copy()
+    flipped[2, 2] = 0.0
+    for bad in (good[:-1], np.ones((F, 4), np.int64), half, flipped,
+                np.where(np.isnan(good), np.inf, good)):
+        path, _ = _write_modified(tmp_path, boxes=bad)
+        with pytest.raises(InputError) as info:
+            load_detections(path)
+        assert info.value.field == "boxes" and info.value.file == str(path)
+
+
+def test_cli_box(tmp_path, capsys, monkeypatch):
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    frames, truth = _walk(n=5, lost=())
+    for i, img in frames:
+        cv2.imwrite(str(folder / f"{i:05d}.png"), img)
+
+    class Blob(BlobDetector):
+        def __init__(self, **kwargs):
+            super().__init__()
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            pass
+
+    monkeypatch.setattr(detect, "MediaPipePose", Blob)
+    out, png = tmp_path / "d.npz", tmp_path / "o.png"
+    assert main(["detect", str(folder), "--out", str(out), "--box", "23, 25, 53, 95",
+                 "--box-frame", "1", "--overlay", str(png), "--frame", "2", "--quiet"]) == 0
+    track = load_detections(out)
+    assert track.found.tolist() == [False, True, True, True, True]
+    assert np.array_equal(track.boxes[1], [23, 25, 53, 95])
+    assert track.pixels[1:, :, 0].max() < 280  # the walker only
+    overlay = cv2.imread(str(png))
+    assert overlay.shape == (120, 320, 3)
+    for argv, message in [(["--box", "1,2,3"], "--box: expected 4 numbers"),
+                          (["--box", "5,2,3,8"], "--box: expected u0 < u1"),
+                          (["--box-frame", "1"], "--box-frame: --box-frame is only used"),
+                          (["--box", "1,2,30,40", "--box-frame", "9", "--end", "4"],
+                           "--box-frame: expected a frame in the range read"),
+                          (["--box", "1000,2,1030,40"], "--box: the box")]:
+        assert main(["detect", str(folder), "--out", str(out), "--quiet", *argv]) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
+
+
+# the walker's horizontal extent (u0, u1) on the Sports2D demo, measured by eye on frames written
+# with cv2 with a 50 px grid drawn on them (head or hair to the farthest foot or hand); her hips
+# are at v 720..750 on these frames, the roof man's at v 230..300
+WALKER_U = {55: (1375, 1510), 60: (1270, 1505), 75: (1165, 1380), 84: (1090, 1310)}
+#: the box given on frame 55: the walker from her hair (v 535) to her feet (v 945)
+WALKER_BOX_55 = (1370, 530, 1515, 950)
+
+
+def test_mediapipe_box_keeps_the_walker_on_sports2d():
+    """Without a box MediaPipe starts on the man on the roof; with one on the walker at frame 55
+    her hips stay inside her region over 30 frames while she crosses 300 px of the image."""
+    pytest.importorskip("mediapipe")
+    from monotrack.clips import require_clip
+    from monotrack.cli.cmd_detect import colour_frames
+
+    video = require_clip("sports2d") / "Sports2D" / "Demo" / "demo.mp4"
+    frames = list(colour_frames(video, 55, 85)[0])
+    assert len(frames) == 30 and frames[0][1].shape == (994, 1768, 3)
+    with MediaPipePose() as det:
+        whole = detect_video(frames[:3], det, progress=False)
+    hips = whole.pixels[:, [MEDIAPIPE_POSE_NAMES.index("left_hip"),
+                            MEDIAPIPE_POSE_NAMES.index("right_hip")]]
+    assert np.nanmax(hips[..., 1]) < 400  # the roof
+    with MediaPipePose() as det:
+        track = detect_video(frames, det, progress=False, box=WALKER_BOX_55)
+    assert track.found.all()
+    keys = sorted(WALKER_U)
+    for i, k in enumerate(track.frames):
+        lo = np.interp(k, keys, [WALKER_U[f][0] for f in keys])
+        hi = np.interp(k, keys, [WALKER_U[f][1] for f in keys])
+        for name in ("left_hip", "right_hip"):
+            (u, v), c = track.detection(k).keypoint(name)
+            assert c > 0.5 and lo <= u <= hi and 650 <= v <= 820, (k, name, u, v)
+    assert track.boxes.shape == (30, 4) and track.boxes[-1, 2] < WALKER_BOX_55[0]

@@ -65,36 +65,54 @@ def test_camera_projection_jacobian_is_zero_behind_the_camera():
 
 @pytest.mark.parametrize("camera", [CAMERA, CAMERA_DIST], ids=["pinhole", "distorted"])
 @pytest.mark.parametrize("with_offset", [False, True])
+@pytest.mark.parametrize("loss", [None, "huber", "cauchy", "tukey"])
 def test_keypoint_jacobians_match_central_differences_on_the_manifold(leg_model, camera,
-                                                                      with_offset, rng):
+                                                                      with_offset, loss, rng):
+    """Also with the robust losses, on residuals both inside and beyond their thresholds."""
     truth_pose, truth_q = leg_scenario_pose(), np.array([0.7, 0.1, -0.05])
     ms = _matches(leg_model, camera, truth_pose, truth_q, rng=rng, noise=3.0)
     pose, q = perturb(truth_pose, truth_q, rng, rot=0.05, trans=0.03, dof=0.1)
     off = np.array([0.01, -0.02, 0.015]) if with_offset else None
-    keys = {m.name: O for m in ms} if with_offset else None
-    factors = keypoint_factors(leg_model, camera, ms, X, Q, loss=None, offset_keys=keys)
-    assert len(factors) == len(ms) == len(leg_model.landmarks)
+    keys = {m.name: O for m in ms[:3]} if with_offset else None
+    (f,) = keypoint_factors(leg_model, camera, ms, X, Q, loss=loss, offset_keys=keys)
     values = _values(pose, q, off)
+    e0 = f.unwhitenedError(values)
+    assert e0.shape == (2 * len(ms),)
+    if loss is not None:  # some keypoints beyond the threshold, some inside
+        r = np.linalg.norm(keypoint_residuals_px(leg_model, camera, ms, pose, q), axis=1) / 2.0
+        assert (r > 2.5).any()
+    A, b = f.linearize(values).jacobian()
     h = 1e-6
-    for f in factors:
-        jac = f.linearize(values)
-        A, b = jac.jacobian()
-        # numeric: e(x ⊞ δ) with δ over (pose local, dofs, offset)
-        n = 6 + len(q) + (3 if with_offset else 0)
-        cols = []
-        for i in range(n):
-            d = np.zeros(n)
-            d[i] = h
-            es = []
-            for s in (1, -1):
-                v = _values(pose.retract(s * d[:6]), q + s * d[6:9],
-                            None if off is None else off + s * d[9:])
-                es.append(f.unwhitenedError(v))
-            cols.append((es[0] - es[1]) / (2 * h))
-        Hn = np.stack(cols, axis=1)
-        # linearize() returns -J (b = -e) with whitening (unit noise, no robust loss here)
-        np.testing.assert_allclose(A, Hn, rtol=0, atol=TOL["jacobian_abs"] * np.abs(Hn).max())
-        np.testing.assert_allclose(-b, f.unwhitenedError(values), rtol=0, atol=1e-9)
+    n = 6 + len(q) + (3 if with_offset else 0)
+    cols = []
+    for i in range(n):
+        d = np.zeros(n)
+        d[i] = h
+        es = [f.unwhitenedError(_values(pose.retract(s_ * d[:6]), q + s_ * d[6:9],
+                                        None if off is None else off + s_ * d[9:]))
+              for s_ in (1, -1)]
+        cols.append((es[0] - es[1]) / (2 * h))
+    Hn = np.stack(cols, axis=1)
+    np.testing.assert_allclose(A, Hn, rtol=0, atol=TOL["jacobian_abs"] * np.abs(Hn).max())
+    np.testing.assert_allclose(-b, e0, rtol=0, atol=1e-9)
+
+
+def test_robust_error_is_the_loss_keypoint_by_keypoint(leg_model):
+    """0.5 |e'|² of each keypoint equals GTSAM's own mEstimator loss of its whitened norm."""
+    pose, q = leg_scenario_pose(), np.array([0.5, 0.0, 0.0])
+    ms = _matches(leg_model, CAMERA, pose, q, sigma=2.0)
+    shifts = np.array([[0.5, 0.2], [6.0, -3.0], [40.0, 10.0], [-1.0, 0.0], [0.0, 9.0]])
+    ms = [KeypointMatch(m.name, m.part, m.point_model, m.pixel + shifts[i % 5], m.sigma_px)
+          for i, m in enumerate(ms)]
+    from monotrack.solve import KEYPOINT_LOSSES
+
+    for loss, (est, k) in KEYPOINT_LOSSES.items():
+        (f,) = keypoint_factors(leg_model, CAMERA, ms, X, Q, loss=loss)
+        e = f.unwhitenedError(_values(pose, q)).reshape(-1, 2)
+        r = np.linalg.norm(keypoint_residuals_px(leg_model, CAMERA, ms, pose, q), axis=1) / 2.0
+        m = est.Create(k)
+        np.testing.assert_allclose(0.5 * np.sum(e ** 2, axis=1), [m.loss(x) for x in r],
+                                   rtol=1e-9, atol=1e-12)
 
 
 def test_keypoint_error_is_the_reprojection_error_over_sigma(leg_model):
@@ -102,8 +120,9 @@ def test_keypoint_error_is_the_reprojection_error_over_sigma(leg_model):
     ms = _matches(leg_model, CAMERA, pose, q, sigma=4.0)
     shifted = [KeypointMatch(m.name, m.part, m.point_model, m.pixel + [8.0, -4.0], m.sigma_px)
                for m in ms]
-    for f in keypoint_factors(leg_model, CAMERA, shifted, X, Q, loss=None):
-        np.testing.assert_allclose(f.unwhitenedError(_values(pose, q)), [-2.0, 1.0], atol=1e-9)
+    (f,) = keypoint_factors(leg_model, CAMERA, shifted, X, Q, loss=None)
+    np.testing.assert_allclose(f.unwhitenedError(_values(pose, q)).reshape(-1, 2),
+                               np.tile([-2.0, 1.0], (len(ms), 1)), atol=1e-9)
     r = keypoint_residuals_px(leg_model, CAMERA, shifted, pose, q)
     np.testing.assert_allclose(r, np.tile([-8.0, 4.0], (len(ms), 1)), atol=1e-9)
 
@@ -190,9 +209,12 @@ def test_offset_variable_absorbs_a_detector_bias(leg_model, rng):
 def test_landmark_behind_the_camera_gives_a_capped_error(leg_model):
     pose = gtsam.Pose3(gtsam.Rot3(), np.array([0.0, 0.0, -0.3]))  # hip behind the camera
     m = KeypointMatch("hip_center", "thigh", np.zeros(3), np.array([320.0, 240.0]), 2.0)
-    (f,) = keypoint_factors(leg_model, CAMERA, [m], X, Q)
+    (f,) = keypoint_factors(leg_model, CAMERA, [m], X, Q, loss=None)
     e = f.unwhitenedError(_values(pose, np.zeros(3)))
     assert np.all(np.isfinite(e)) and np.all(e >= 100)
+    (f,) = keypoint_factors(leg_model, CAMERA, [m], X, Q)  # robust: capped, still large
+    e = f.unwhitenedError(_values(pose, np.zeros(3)))
+    assert np.all(np.isfinite(e)) and np.all(e >= 10)
     assert np.isnan(keypoint_residuals_px(leg_model, CAMERA, [m], pose, np.zeros(3))).all()
 
 

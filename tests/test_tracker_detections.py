@@ -170,3 +170,90 @@ def test_a_tracker_without_landmarks_ignores_detections(clip):
     bare = ArticulatedModel(model.name, list(model.parts.values()), model.dofs, [])
     tr = Tracker(bare, camera, 60.0, TrackerConfig())
     assert tr.keypoints is None
+
+
+def test_working_resolution_gives_the_same_metric_poses(clip, tmp_path):
+    """Half-size frames with the half-size camera: the poses stay metric (close to the
+    full-resolution run's), the detections follow, and track.json keeps both cameras."""
+    import json
+
+    d, model, camera, truth, frames = clip
+    dets = _truth_detections(model, camera, truth, noise=1.0)
+
+    class Dets:
+        def detection(self, k):
+            return dets[k]
+
+    init = read_init(d / "init.json", model.dof_names)
+    out = tmp_path / "half"
+    s = track_video(d / "frames", model, camera, init, out, fps=60.0, end=20, progress=False,
+                    detections=Dets(), working_width=320)
+    assert s["status"]["tracked"] == 20
+    est = read_pose_csv(out / "poses.csv", model.dof_names)
+    flex = np.degrees(est.dofs[:, 0] - truth.dofs[:20, 0])
+    assert np.sqrt(np.mean(flex ** 2)) < 1.5
+    z = np.array([est.tvec[i][2] - truth.tvec[i][2] for i in range(20)])
+    assert np.abs(z).max() < 0.03
+    meta = json.loads((out / "track.json").read_text())
+    assert meta["camera"]["width"] == 320 and meta["camera_full"]["width"] == 640
+    assert meta["camera"]["fx"] == pytest.approx(camera.fx / 2)
+    z = np.load(out / "matches" / "00005.npz")
+    assert np.all(z["keypoint_pixel"] < 330)  # working-resolution pixels
+    with pytest.raises(Exception, match="working width"):
+        track_video(d / "frames", model, camera, init, out, fps=60.0, end=20, progress=False,
+                    detections=Dets(), resume=True)
+
+
+def test_scaled_camera_projects_to_scaled_pixels():
+    from monotrack.camera import Camera
+
+    cam = Camera(640, 480, 800.0, 780.0, 322.0, 238.0, np.array([-0.2, 0.05, 1e-3, -2e-3, 0.01]))
+    half = cam.scaled(0.5)
+    P = np.array([[0.1, -0.05, 2.0], [-0.3, 0.2, 3.0]])
+    np.testing.assert_allclose(half.project(P)[0], (cam.project(P)[0] + 0.5) * 0.5 - 0.5,
+                               atol=1e-9)
+    assert (half.width, half.height) == (320, 240)
+
+
+def _relabel(det):
+    """The same detection with the left and right labels exchanged."""
+    names = list(det.names)
+    pix, conf = det.pixels.copy(), det.confidence.copy()
+    for i, n in enumerate(names):
+        if n.startswith("right_"):
+            j = names.index("left_" + n[len("right_"):])
+            pix[[i, j]] = pix[[j, i]]
+            conf[[i, j]] = conf[[j, i]]
+    return PersonDetection(det.names, pix, conf, det.mask, image_size=det.image_size)
+
+
+def test_a_detector_relabelling_the_legs_is_followed(clip):
+    """From frame 20 the detector calls the tracked leg 'left': the modality sees both legs'
+    keypoints jump to the other's places and swaps; the leg stays tracked and accurate."""
+    d, model, camera, truth, frames = clip
+    dets = _truth_detections(model, camera, truth, noise=1.0)
+    for f in range(20, 40):
+        dets[f] = _relabel(dets[f])
+    init = read_init(d / "init.json", model.dof_names)
+    tr = Tracker(model, camera, 60.0)
+    res = tr.run(list(enumerate(frames)), init.cam_T_model, init.dofs,
+                 detections=lambda k: dets[k])
+    assert all(r.status == "tracked" and r.n_keypoints == 3 for r in res[20:])
+    flex = np.degrees([r.state.dofs[0] - truth.dofs[r.frame][0] for r in res[20:]])
+    assert np.sqrt(np.mean(flex ** 2)) < 1.0
+    assert tr.keypoints.state()["swapped"] is True
+
+
+def test_legs_crossing_do_not_swap_the_sides(clip):
+    """The other leg passing close by (as in walking) is no relabelling."""
+    d, model, camera, truth, frames = clip
+    rng = np.random.default_rng(3)
+    dets = {int(f): detection_at(model, camera, truth.pose(i), truth.dofs[i], rng=rng,
+                                 noise=1.0, other_leg_offset=(60.0 - 4.0 * i, 0.0))
+            for i, f in enumerate(truth.frame)}   # the other leg sweeps across this one
+    init = read_init(d / "init.json", model.dof_names)
+    tr = Tracker(model, camera, 60.0)
+    res = tr.run(list(enumerate(frames)), init.cam_T_model, init.dofs,
+                 detections=lambda k: dets[k])
+    assert tr.keypoints.state()["swapped"] is False
+    assert [r.status for r in res].count("tracked") >= 38

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import json
 import numbers
 from dataclasses import dataclass, field
@@ -146,6 +148,20 @@ class Camera:
         """The ``camera.json`` fields, plain Python numbers."""
         return {"width": self.width, "height": self.height, "fx": self.fx, "fy": self.fy,
                 "cx": self.cx, "cy": self.cy, "dist": [float(d) for d in self.dist]}
+
+    def scaled(self, factor: float) -> "Camera":
+        """The same camera for images resized by ``factor`` (e.g. 0.5 for half size).
+
+        Focal lengths scale by the factor; the principal point follows the pixel convention
+        (origin at the centre of the top-left pixel: ``u' = (u + 0.5) f - 0.5``); the size is
+        rounded; the distortion (in normalised coordinates) is unchanged.
+        """
+        f = float(factor)
+        if not (math.isfinite(f) and f > 0):
+            raise InputError(f"expected a positive scale factor, got {factor!r}", None, "factor")
+        return Camera(max(1, int(round(self.width * f))), max(1, int(round(self.height * f))),
+                      self.fx * f, self.fy * f, (self.cx + 0.5) * f - 0.5,
+                      (self.cy + 0.5) * f - 0.5, self.dist.copy())
 
     # ------------------------------------------------------------------ projection
     def distort_normalized(self, xy: np.ndarray) -> np.ndarray:

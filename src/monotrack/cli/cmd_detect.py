@@ -1,7 +1,9 @@
-"""``monotrack detect VIDEO --out detections.npz [--overlay OUT.png --frame K]``.
+"""``monotrack detect VIDEO --out detections.npz [--box u0,v0,u1,v1 [--box-frame K]]
+[--overlay OUT.png --frame K]``.
 
 2D keypoints and a person mask on every frame with MediaPipe Pose (the optional extra
-``monotrack[detect]``); writes detections.npz (docs/detect.md).
+``monotrack[detect]``); writes detections.npz (docs/detect.md). ``--box`` chooses the person:
+the detector sees a crop around the box, which follows the person from frame to frame.
 """
 
 from __future__ import annotations
@@ -36,6 +38,13 @@ def register(sub) -> None:
                    help="detect the person afresh on every frame instead of tracking it")
     p.add_argument("--start", type=int, default=0, help="first frame (default 0)")
     p.add_argument("--end", type=int, help="stop before this frame")
+    p.add_argument("--box", metavar="U0,V0,U1,V1",
+                   help="pixels of a box around the person to detect, on --box-frame: the "
+                        "detector sees only a crop around it (25 %% margin), and the box "
+                        "follows the person; stored per frame in detections.npz (boxes)")
+    p.add_argument("--box-frame", type=int, metavar="K",
+                   help="frame of --box (default --start); earlier frames are stored as no "
+                        "person")
     p.add_argument("--overlay", metavar="OUT_PNG",
                    help="draw the keypoints and the mask outline of --frame into this image")
     p.add_argument("--frame", type=int, metavar="K",
@@ -99,21 +108,41 @@ def colour_frames(path: str | Path, start: int = 0,
     return (folder() if reader._files is not None else video()), count
 
 
-def draw_overlay(image: np.ndarray, detection) -> np.ndarray:
+def parse_box(text: str, field: str = "--box") -> tuple[float, float, float, float]:
+    """``"u0,v0,u1,v1"`` -> 4 floats with u0 < u1, v0 < v1; InputError naming ``field``."""
+    parts = [p.strip() for p in str(text).split(",")]
+    try:
+        box = tuple(float(p) for p in parts)
+    except ValueError:
+        box = ()
+    if len(box) != 4 or not np.isfinite(box).all():
+        raise InputError(f"expected 4 numbers u0,v0,u1,v1 (pixels), got {text!r}", field=field)
+    if box[2] <= box[0] or box[3] <= box[1]:
+        raise InputError(f"expected u0 < u1 and v0 < v1, got {text!r}", field=field)
+    return box
+
+
+def draw_overlay(image: np.ndarray, detection, box=None) -> np.ndarray:
     """The frame (BGR) with the mask outline (green), the keypoints (a disc each, red to
-    yellow with the confidence) and the legs' keypoints labelled."""
+    yellow with the confidence), the legs' keypoints labelled and, when given, the person box
+    ``(u0, v0, u1, v1)`` (blue) and the detector's crop around it (thin blue)."""
     import cv2
 
-    from monotrack.detect import LEG_KEYPOINTS
+    from monotrack.detect import LEG_KEYPOINTS, box_crop
 
     out = image.copy()
     if out.ndim == 2:
         out = cv2.cvtColor(out, cv2.COLOR_GRAY2BGR)
+    scale = max(1, round(max(out.shape[:2]) / 640))
+    if box is not None and np.isfinite(box).all():
+        b = np.round(box).astype(int)
+        cv2.rectangle(out, (b[0], b[1]), (b[2], b[3]), (255, 0, 0), 2 * scale)
+        c0, r0, side = box_crop(box)
+        cv2.rectangle(out, (c0, r0), (c0 + side - 1, r0 + side - 1), (255, 0, 0), 1)
     if detection is None:
         cv2.putText(out, "no person", (20, 50), cv2.FONT_HERSHEY_SIMPLEX, 1.2, (0, 0, 255), 2,
                     cv2.LINE_AA)
         return out
-    scale = max(1, round(max(out.shape[:2]) / 640))
     if detection.mask is not None:
         binary = (detection.mask > 0.5).astype(np.uint8)
         contours, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
@@ -139,6 +168,14 @@ def run(args) -> int:
 
     if args.frame is not None and not args.overlay:
         raise InputError("--frame is only used with --overlay", field="--frame")
+    box = None if args.box is None else parse_box(args.box)
+    if args.box_frame is not None:
+        if box is None:
+            raise InputError("--box-frame is only used with --box", field="--box-frame")
+        if args.box_frame < args.start or (args.end is not None and args.box_frame >= args.end):
+            raise InputError(f"expected a frame in the range read (--start {args.start}"
+                             f"{'' if args.end is None else f', --end {args.end}'}), got "
+                             f"{args.box_frame}", field="--box-frame")
     if args.working_width is not None and args.working_width < 32:
         raise InputError(f"expected at least 32 pixels, got {args.working_width}",
                          field="--working-width")
@@ -171,8 +208,14 @@ def run(args) -> int:
         raise
     with detector:
         t0 = time.perf_counter()
-        track = detect_video(keep(frames), detector, progress=not args.quiet,
-                             total=count if count > 0 else None)
+        try:
+            track = detect_video(keep(frames), detector, progress=not args.quiet,
+                                 total=count if count > 0 else None, box=box,
+                                 box_frame=args.box_frame)
+        except InputError as exc:  # name the option, not the parameter
+            if exc.field in ("box", "box_frame") and exc.file is None:
+                raise InputError(exc.reason, field=f"--{exc.field.replace('_', '-')}") from None
+            raise
         elapsed = time.perf_counter() - t0
     if count > 0 and len(track) < count:
         warnings.warn(f"{args.video}: decoding stopped after {len(track)} of the {count} frames "
@@ -186,7 +229,8 @@ def run(args) -> int:
             raise InputError(f"frame {args.frame} is not among the frames read "
                              f"({track.frames[0]}..{track.frames[-1]})", field="--frame")
         k, image = next(iter(kept.items()))
-        if not cv2.imwrite(str(args.overlay), draw_overlay(image, track.detection(k))):
+        kbox = None if track.boxes is None else track.boxes[track.position(k)]
+        if not cv2.imwrite(str(args.overlay), draw_overlay(image, track.detection(k), kbox)):
             raise InputError("cannot write the image (unknown extension or unwritable)",
                              args.overlay)
         print(f"wrote {args.overlay} (frame {k})")

@@ -34,6 +34,9 @@ def register(sub) -> None:
     p.add_argument("--detections",
                    help="detections.npz of `monotrack detect` on this video: keypoint factors, "
                         "person-mask limbs and agreement checks (real video; docs/tracker.md)")
+    p.add_argument("--working-width", type=int,
+                   help="track on frames resized to this width, pixels (an HD video: faster, "
+                        "and the search windows fit; the poses stay metric)")
     p.add_argument("--side", choices=["right", "left"],
                    help="which leg of the detected person the model is (default right)")
     p.add_argument("--no-matches", action="store_true", help="do not store matches/")
@@ -83,7 +86,8 @@ def run(args) -> int:
                           start=args.start, end=args.end, mode=args.mode, lag=args.lag,
                           config=tracker_config(args), overlay=args.overlay,
                           progress=not args.quiet, store_matches=not args.no_matches,
-                          resume=args.resume, detections=detections)
+                          resume=args.resume, detections=detections,
+                          working_width=args.working_width)
     s = summary["status"]
     print(f"tracked {summary['frames']} frames ({s['tracked']} tracked, {s['predicted']} "
           f"predicted, {s['lost']} lost) at {summary['frames_per_second']:.1f} frames/s; "

@@ -13,9 +13,13 @@ array          shape         dtype    meaning
 ``mask_scale`` ()            float64  stored / full size: h = round(H s), w = round(W s)
 ``image_size`` (2,)          int64    ``(W, H)`` of the video's frames
 ``detector``   ()            str      detector name, version and settings
+``boxes``      (F, 4)        float64  optional: the person box ``(u0, v0, u1, v1)`` that chose
+                                      each frame's crop (:func:`detect_video` with ``box``);
+                                      NaN rows before the box's frame; absent without a box
 ============== ============= ======== ==================================================
 
-A frame with no person has all its pixels NaN, confidences 0 and a zero mask.
+A frame with no person has all its pixels NaN, confidences 0 and a zero mask. Files written
+before ``boxes`` existed load with ``boxes=None``.
 """
 
 from __future__ import annotations
@@ -34,13 +38,37 @@ import numpy as np
 from monotrack.detect._base import KeypointDetector, PersonDetection, _check_names
 from monotrack.errors import InputError
 
-__all__ = ["DetectionTrack", "MASK_SIDE", "detect_video", "load_detections", "save_detections"]
+__all__ = ["BOX_MARGIN", "CROP_SIDE", "DetectionTrack", "MASK_SIDE", "box_crop", "detect_video",
+           "load_detections", "save_detections"]
 
 #: Longest side (pixels) of the masks stored in detections.npz (never upsampled).
 MASK_SIDE = 256
 
+#: Person box -> detector crop: each side grown by this fraction of the box's longer side.
+BOX_MARGIN = 0.25
+#: Weight of the new frame's keypoint box when the person box follows the detection (the rest is
+#: the previous box): exponential smoothing of the four edges.
+BOX_SMOOTHING = 0.5
+#: A frame where the person is lost grows the box by this fraction of its longer side, each side.
+BOX_WIDEN = 0.05
+#: ... but a lost person's box grows to at most this many times the longer side of the last box
+#: that followed the person (then it is kept as it is).
+BOX_MAX_GROWTH = 2.0
+#: Keypoints at or above this confidence make the box that follows the person ...
+BOX_MIN_CONFIDENCE = 0.5
+#: ... and fewer of them than this count as "lost" (the box is kept and widened).
+BOX_MIN_KEYPOINTS = 4
+#: Smallest crop side (pixels of the full image).
+MIN_CROP = 32
+#: Side (pixels) of the square image the detector is given with a box: the crop resized. A
+#: constant size because MediaPipe's mask smoothing refuses an input whose size changes; 512
+#: keeps a 1080p person near its own resolution (the landmark network sees 256 x 256).
+CROP_SIDE = 512
+
 _FIELDS = ("names", "frames", "pixels", "confidence", "masks", "mask_scale", "image_size",
            "detector")
+#: Arrays a file may lack (older files): loaded as None.
+_OPTIONAL = ("boxes",)
 
 
 def mask_shape(image_size: tuple[int, int], scale: float) -> tuple[int, int]:
@@ -71,6 +99,11 @@ class DetectionTrack:
         ``(W, H)`` of the frames.
     detector : str
         The detector's name, version and settings.
+    boxes : ndarray, (F, 4), float64, or None
+        The person box ``(u0, v0, u1, v1)`` (pixels of the full image, the rows of
+        :func:`detect_video`'s ``box`` following the person) from which each frame's crop was
+        made; a NaN row for a frame before the box's frame; None when the detector saw whole
+        frames.
     """
 
     names: tuple[str, ...]
@@ -81,6 +114,7 @@ class DetectionTrack:
     mask_scale: float
     image_size: tuple[int, int]
     detector: str
+    boxes: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -140,10 +174,136 @@ def _shrink_mask(mask: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return np.clip(np.rint(m * 255.0), 0, 255).astype(np.uint8)
 
 
+def _check_box(box, size: tuple[int, int], field: str = "box") -> np.ndarray:
+    """A person box ``(u0, v0, u1, v1)`` as (4,) float, clipped to the image; InputError for a
+    malformed box or one outside the image."""
+    b = np.array(box, dtype=float).reshape(-1)
+    if b.shape != (4,) or not np.isfinite(b).all():
+        raise InputError(f"expected 4 finite numbers (u0, v0, u1, v1), got {box!r}", field=field)
+    if b[2] <= b[0] or b[3] <= b[1]:
+        raise InputError(f"expected u0 < u1 and v0 < v1, got {tuple(b)}", field=field)
+    w, h = size
+    out = np.array([max(b[0], -0.5), max(b[1], -0.5), min(b[2], w - 0.5), min(b[3], h - 0.5)])
+    if out[2] <= out[0] or out[3] <= out[1]:
+        raise InputError(f"the box {tuple(b)} lies outside the {w}x{h} image", field=field)
+    return out
+
+
+def _grow(box: np.ndarray, fraction: float, size: tuple[int, int] | None) -> np.ndarray:
+    """The box with each side moved out by ``fraction`` of its longer side, clipped to the
+    image ``[-0.5, W - 0.5] x [-0.5, H - 0.5]`` when its size ``(W, H)`` is given."""
+    d = fraction * max(box[2] - box[0], box[3] - box[1])
+    out = np.array([box[0] - d, box[1] - d, box[2] + d, box[3] + d])
+    if size is not None:
+        w, h = size
+        out = np.array([max(out[0], -0.5), max(out[1], -0.5),
+                        min(out[2], w - 0.5), min(out[3], h - 0.5)])
+    return out
+
+
+def box_crop(box, margin: float = BOX_MARGIN) -> tuple[int, int, int]:
+    """The square region of the image the detector sees for a person box.
+
+    Parameters
+    ----------
+    box : array_like, (4,), float
+        ``(u0, v0, u1, v1)`` pixels of the full image (origin at the centre of the top-left
+        pixel: pixel ``(i, j)`` covers ``[i - 0.5, i + 0.5] x [j - 0.5, j + 0.5]``).
+    margin : float
+        Each side of the box grown by this fraction of its longer side (a thin, side-on person
+        keeps room for a swinging arm or a step).
+
+    Returns
+    -------
+    (c0, r0, side) : int
+        The square of pixel columns ``c0 .. c0 + side - 1`` and rows ``r0 .. r0 + side - 1``
+        centred on the box, ``side`` the grown box's longer side rounded up (at least
+        :data:`MIN_CROP`). It may reach outside the image: those pixels are given to the
+        detector black.
+    """
+    g = _grow(np.asarray(box, float), margin, None)
+    side = max(MIN_CROP, int(np.ceil(max(g[2] - g[0], g[3] - g[1]))))
+    # the square spans u in [c0 - 0.5, c0 + side - 0.5]: its centre is c0 + side / 2 - 0.5
+    c0 = int(np.floor(0.5 * (g[0] + g[2]) + 0.5 - 0.5 * side + 0.5))
+    r0 = int(np.floor(0.5 * (g[1] + g[3]) + 0.5 - 0.5 * side + 0.5))
+    return c0, r0, side
+
+
+def _crop_map(crop: tuple[int, int, int], out_side: int) -> np.ndarray:
+    """(2, 3) affine map full-image pixel -> detector-input pixel of a crop resized to
+    ``out_side`` (edges onto edges, as cv2.resize: ``u' = (u - c0 + 0.5) k - 0.5``,
+    ``k = out_side / side``)."""
+    c0, r0, side = crop
+    k = out_side / side
+    return np.array([[k, 0.0, (0.5 - c0) * k - 0.5], [0.0, k, (0.5 - r0) * k - 0.5]])
+
+
+def _crop_image(image: np.ndarray, crop: tuple[int, int, int], out_side: int) -> np.ndarray:
+    """The crop's pixels resized to ``out_side`` x ``out_side`` (INTER_LINEAR; black outside
+    the image)."""
+    return cv2.warpAffine(image, _crop_map(crop, out_side), (out_side, out_side),
+                          flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def _longer(box: np.ndarray) -> float:
+    return float(max(box[2] - box[0], box[3] - box[1]))
+
+
+def _follow(box: np.ndarray, det: PersonDetection | None, size: tuple[int, int],
+            smoothing: float, widen: float, limit: float) -> tuple[np.ndarray, bool]:
+    """The next frame's person box, and whether it followed the detection.
+
+    The box of ``det``'s confident keypoints smoothed with the current one; when the person is
+    lost (no detection, too few confident keypoints), the current box widened by ``widen`` of
+    its longer side each way, as long as that side stays within ``limit`` pixels.
+    """
+    if det is not None:
+        ok = np.isfinite(det.pixels[:, 0]) & (det.confidence >= BOX_MIN_CONFIDENCE)
+        if ok.sum() >= BOX_MIN_KEYPOINTS:
+            p = det.pixels[ok]
+            w, h = size
+            new = np.array([p[:, 0].min(), p[:, 1].min(), p[:, 0].max(), p[:, 1].max()])
+            new[[0, 2]] = np.clip(new[[0, 2]], -0.5, w - 0.5)
+            new[[1, 3]] = np.clip(new[[1, 3]], -0.5, h - 0.5)
+            out = smoothing * new + (1.0 - smoothing) * box
+            if out[2] > out[0] and out[3] > out[1]:
+                return out, True
+    grown = _grow(box, widen, size)
+    return (grown if _longer(grown) <= limit else box), False
+
+
+def _uncrop(det: PersonDetection, crop: tuple[int, int, int], out_side: int,
+            size: tuple[int, int], index) -> PersonDetection:
+    """A detection made on a resized crop, in full-image pixels; its mask resampled into the
+    image (INTER_LINEAR; 0 outside the crop)."""
+    c0, r0, side = crop
+    s = side / out_side
+    pixels = (det.pixels + 0.5) * s - 0.5 + (c0, r0)
+    w, h = size
+    mask = None
+    if det.mask is not None:
+        if det.mask.shape != (out_side, out_side):
+            raise InputError(f"frame {index}: mask of shape {det.mask.shape}, the detector's "
+                             f"input {(out_side, out_side)}", field="mask")
+        mask = np.zeros((h, w), np.float32)
+        x0, y0 = max(c0, 0), max(r0, 0)
+        x1, y1 = min(c0 + side, w), min(r0 + side, h)
+        if x1 > x0 and y1 > y0:
+            m = _crop_map(crop, out_side)
+            m[:, 2] += m[:, :2] @ (x0, y0)  # dst pixel (0, 0) is the image's (x0, y0)
+            mask[y0:y1, x0:x1] = cv2.warpAffine(
+                np.ascontiguousarray(det.mask, np.float32), m, (x1 - x0, y1 - y0),
+                flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+        mask = np.clip(mask, 0.0, 1.0)
+    return PersonDetection(det.names, pixels, det.confidence, mask, image_size=(w, h))
+
+
 def detect_video(frames: Iterable[tuple[int, np.ndarray]], detector: KeypointDetector, *,
                  progress: bool = True, total: int | None = None,
-                 mask_side: int = MASK_SIDE) -> DetectionTrack:
-    """Run a detector on every frame of a video.
+                 mask_side: int = MASK_SIDE, box=None, box_frame: int | None = None,
+                 box_margin: float = BOX_MARGIN, box_smoothing: float = BOX_SMOOTHING,
+                 box_widen: float = BOX_WIDEN, crop_side: int = CROP_SIDE) -> DetectionTrack:
+    """Run a detector on every frame of a video, optionally on the person in a box.
 
     Parameters
     ----------
@@ -159,27 +319,64 @@ def detect_video(frames: Iterable[tuple[int, np.ndarray]], detector: KeypointDet
     mask_side : int
         Longest side of the stored masks (default :data:`MASK_SIDE`; smaller images are kept
         at full size).
+    box : array_like, (4,), float, optional
+        ``(u0, v0, u1, v1)`` full-image pixels around the person to follow, on frame
+        ``box_frame`` (a detector such as MediaPipe Pose follows one person, not always the one
+        wanted). Each frame the detector sees only :func:`box_crop` of the box (the square
+        around the box grown by ``box_margin`` of its longer side each way, black beyond the
+        image) resized to ``crop_side`` x ``crop_side``; its keypoints and mask come back in
+        full-image pixels and size. The box then follows the detection: the
+        box of its keypoints with confidence >= :data:`BOX_MIN_CONFIDENCE`, smoothed
+        (``box_smoothing`` x new + (1 - ``box_smoothing``) x old, edge by edge); on a frame
+        where the person is lost (no detection, fewer than :data:`BOX_MIN_KEYPOINTS` confident
+        keypoints) the box is kept and grown by ``box_widen`` of its longer side each way, up to
+        :data:`BOX_MAX_GROWTH` (2) times the longer side of the last box that followed the
+        person. Clipped to the image. The boxes are returned (:attr:`DetectionTrack.boxes`).
+    box_frame : int, optional
+        The frame index at which ``box`` is given (default: the first frame). Frames before it
+        are not shown to the detector and are stored as "no person" (NaN box row).
+    box_margin, box_smoothing, box_widen : float
+        See ``box``; defaults :data:`BOX_MARGIN` (0.25), :data:`BOX_SMOOTHING` (0.5),
+        :data:`BOX_WIDEN` (0.05).
+    crop_side : int
+        Side of the detector's input with ``box`` (default :data:`CROP_SIDE`, 512 px).
 
     Returns
     -------
     DetectionTrack
         Masks stored when the detector returned at least one; a frame whose detection has no
-        mask then stores a zero mask.
+        mask then stores a zero mask. With ``box``: ``boxes`` (F, 4), and the detector string
+        ends with ``"; person box (u0, v0, u1, v1) at frame K, margin m"``.
 
     Raises
     ------
     InputError
-        No frames, frames of different sizes, non-increasing indices, or a detection whose names
-        or size differ from the detector's / the image's.
+        No frames, frames of different sizes, non-increasing indices, a detection whose names
+        or size differ from the detector's / the image's (the crop's with ``box``), a malformed
+        box or one outside the image (``box``), ``box_frame`` not among the frames, a margin,
+        smoothing or widening out of range.
     """
     names = _check_names(detector.names, "detector.names")
+    if box is None and box_frame is not None:
+        raise InputError("box_frame is only used with a box", field="box_frame")
+    if box is not None:
+        for name, v, lo, hi in (("box_margin", box_margin, 0.0, 5.0),
+                                ("box_smoothing", box_smoothing, 1e-6, 1.0),
+                                ("box_widen", box_widen, 0.0, 1.0)):
+            if not (isinstance(v, (int, float)) and lo <= v <= hi):
+                raise InputError(f"expected a number in [{lo:g}, {hi:g}], got {v!r}", field=name)
+        if int(crop_side) != crop_side or crop_side < 16:
+            raise InputError(f"expected at least 16 pixels, got {crop_side!r}", field="crop_side")
+        crop_side = int(crop_side)
     if total is None and hasattr(frames, "__len__"):
         total = len(frames)
     detector.reset()
-    idx, pix, conf, masks = [], [], [], []
+    idx, pix, conf, masks, boxes = [], [], [], [], []
     size = None
     scale = None
     any_mask = False
+    current = None  # the person box of this frame (with ``box``), None before ``box_frame``
+    started = box is None
     for index, image in _progress(frames, total, progress):
         image = np.asarray(image)
         hw = image.shape[:2]
@@ -187,14 +384,42 @@ def detect_video(frames: Iterable[tuple[int, np.ndarray]], detector: KeypointDet
             size = (hw[1], hw[0])
             scale = min(1.0, mask_side / max(size))
             mshape = mask_shape(size, scale)
+            if box is not None:
+                given = _check_box(box, size)
+                if box_frame is None:
+                    box_frame = int(index)
+                elif int(box_frame) < int(index):
+                    raise InputError(f"frame {box_frame} is before the first frame ({index})",
+                                     field="box_frame")
         elif (hw[1], hw[0]) != size:
             raise InputError(f"frame {index} is {hw[1]}x{hw[0]} px, the first was "
                              f"{size[0]}x{size[1]}", field="frames")
         if idx and index <= idx[-1]:
             raise InputError(f"frame indices must increase: {index} after {idx[-1]}",
                              field="frames")
-        det = detector(image)
         idx.append(int(index))
+        if not started and int(index) >= int(box_frame):
+            if int(index) != int(box_frame):
+                raise InputError(f"frame {box_frame} is not among the frames (next: {index})",
+                                 field="box_frame")
+            started, current = True, given
+            ref_side = _longer(given)
+        if not started:
+            det = None
+        elif current is None:
+            det = detector(image)
+        else:
+            crop = box_crop(current, box_margin)
+            det = detector(_crop_image(image, crop, crop_side))
+            if det is not None:
+                det = _uncrop(det, crop, crop_side, size, index)
+        if box is not None:
+            boxes.append(np.full(4, np.nan) if current is None else current)
+            if current is not None:
+                current, followed = _follow(current, det, size, float(box_smoothing),
+                                            float(box_widen), BOX_MAX_GROWTH * ref_side)
+                if followed:
+                    ref_side = _longer(current)
         if det is None:
             pix.append(np.full((len(names), 2), np.nan))
             conf.append(np.zeros(len(names)))
@@ -215,13 +440,20 @@ def detect_video(frames: Iterable[tuple[int, np.ndarray]], detector: KeypointDet
             masks.append(None)
     if size is None:
         raise InputError("no frames to detect in", field="frames")
+    if not started:
+        raise InputError(f"frame {box_frame} is not among the frames (last: {idx[-1]})",
+                         field="box_frame")
     stored = None
     if any_mask:
         stored = np.stack([np.zeros(mshape, np.uint8) if m is None else m for m in masks])
+    description = str(getattr(detector, "description", None) or type(detector).__name__)
+    if box is not None:
+        description += (f"; person box ({', '.join(f'{x:g}' for x in given)}) at frame "
+                        f"{box_frame}, margin {box_margin:g}")
     return DetectionTrack(names, np.array(idx, np.int64), np.array(pix, np.float64),
                           np.array(conf, np.float64), stored, float(scale) if any_mask else 0.0,
-                          size, str(getattr(detector, "description", None)
-                                    or type(detector).__name__))
+                          size, description,
+                          None if box is None else np.array(boxes, np.float64))
 
 
 def save_detections(path: str | Path, track: DetectionTrack) -> Path:
@@ -256,6 +488,8 @@ def save_detections(path: str | Path, track: DetectionTrack) -> Path:
         "image_size": np.array(track.image_size, np.int64),
         "detector": np.array(str(track.detector)),
     }
+    if track.boxes is not None:
+        arrays["boxes"] = np.asarray(track.boxes, np.float64)
     _validate(arrays, path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
@@ -289,7 +523,7 @@ def load_detections(path: str | Path) -> DetectionTrack:
                 raise InputError("missing array (expected " + ", ".join(_FIELDS) + ")", path,
                                  missing[0])
             arrays = {}
-            for f in _FIELDS:
+            for f in _FIELDS + tuple(o for o in _OPTIONAL if o in files):
                 try:
                     arrays[f] = z[f]
                 except ValueError:  # an object array (pickled)
@@ -366,5 +600,19 @@ def _validate(a: dict, path: Path) -> DetectionTrack:
     det = a["detector"]
     if det.dtype.kind != "U" or det.shape != ():
         fail("detector", f"expected a string scalar, got {det.dtype} {det.shape}")
+    boxes = a.get("boxes")
+    if boxes is not None:
+        if boxes.dtype.kind != "f" or boxes.shape != (f, 4):
+            fail("boxes", f"expected float ({f}, 4) (frames, u0 v0 u1 v1), got {boxes.dtype} "
+                          f"{boxes.shape}")
+        if np.isinf(boxes).any():
+            fail("boxes", "infinite values")
+        nan_rows = np.isnan(boxes).any(axis=1)
+        if (~np.isnan(boxes[nan_rows])).any():
+            fail("boxes", "a row must be all NaN or all finite")
+        ok = boxes[~nan_rows]
+        if (ok[:, 2] < ok[:, 0]).any() or (ok[:, 3] < ok[:, 1]).any():
+            fail("boxes", "expected u0 <= u1 and v0 <= v1")
+        boxes = boxes.astype(np.float64)
     return DetectionTrack(names, frames.astype(np.int64), pixels.astype(np.float64),
-                          conf.astype(np.float64), masks, scale, size, str(det))
+                          conf.astype(np.float64), masks, scale, size, str(det), boxes)

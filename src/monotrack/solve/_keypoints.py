@@ -7,9 +7,9 @@ standard deviation; its residual is the reprojection error in pixels,
 
     ``e = (pixel(cam_T_part · (point_model + offset)) − pixel_detected) / sigma_px``,
 
-two per keypoint, each keypoint its own ``gtsam.CustomFactor`` under a robust loss (a detector
-is sometimes badly wrong: the other knee, a bicycle tube), so that the loss applies to one
-keypoint's error at a time. Unlike the texture points and limbs (interpretation-plane distances
+two per keypoint, under a robust loss applied to one keypoint's error at a time (a detector is
+sometimes badly wrong: the other knee, a bicycle tube), all keypoints of a frame in one
+``gtsam.CustomFactor``. Unlike the texture points and limbs (interpretation-plane distances
 in metres, :mod:`._factors`), keypoints are few (3 to 5 per frame) and their noise is
 pixels-sized, so the plain reprojection error is used.
 
@@ -116,52 +116,106 @@ def _check(model: ArticulatedModel, matches: Sequence[KeypointMatch]) -> list[Ke
     return out
 
 
-class _KeypointError:
-    """The CustomFactor callback of one keypoint (pose, DOFs and optionally its offset)."""
+def _rho(loss: str, k: float, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A robust loss ``rho(r)`` and its derivative at the whitened norms ``r`` (GTSAM's
+    mEstimator definitions: Huber, Cauchy, Tukey)."""
+    if loss == "huber":
+        inside = r <= k
+        return (np.where(inside, 0.5 * r * r, k * (r - 0.5 * k)),
+                np.where(inside, r, k))
+    if loss == "cauchy":
+        return 0.5 * k * k * np.log1p((r / k) ** 2), r / (1.0 + (r / k) ** 2)
+    # tukey
+    inside = r <= k
+    t = 1.0 - (np.minimum(r, k) / k) ** 2
+    return (np.where(inside, k * k / 6.0 * (1.0 - t ** 3), k * k / 6.0),
+            np.where(inside, r * t * t, 0.0))
 
-    def __init__(self, model: ArticulatedModel, camera: Camera, match: KeypointMatch,
-                 pose_key: int, dofs_key: int | None, offset_key: int | None):
+
+class _KeypointsError:
+    """The CustomFactor callback of one frame's keypoints (pose, DOFs, optional offsets).
+
+    Each keypoint's whitened 2-vector ``e`` is robustified on its own by the square-rooted loss
+    (Triggs et al. 2000, "Bundle adjustment - a modern synthesis", sec. 4.3; Ceres' corrector):
+    ``e' = sqrt(2 rho(|e|)) e / |e|``, so that ``|e'|² / 2 = rho(|e|)`` keypoint by keypoint, with
+    the exact Jacobian ``a J + (b − a) u uᵀ J`` (``u = e / |e|``, ``a = sqrt(2 rho) / |e|``,
+    ``b = rho'(|e|) / sqrt(2 rho)``). One factor and one forward kinematics per frame, not per
+    keypoint (a Python callback costs tens of microseconds).
+    """
+
+    def __init__(self, model: ArticulatedModel, camera: Camera, matches: list[KeypointMatch],
+                 pose_key: int, dofs_key: int | None, offset_slots: list[int | None],
+                 n_offsets: int, loss: str | None, threshold: float):
         self.model = model
         self.camera = camera
-        self.part = np.array([model.part_index(match.part)])
-        self.point = np.asarray(match.point_model, float).reshape(1, 3)
-        self.pixel = np.asarray(match.pixel, float)
-        self.inv_sigma = 1.0 / float(match.sigma_px)
-        self.pose_key, self.dofs_key, self.offset_key = pose_key, dofs_key, offset_key
-        self.k = model.n_dofs
+        self.parts = np.array([model.part_index(m.part) for m in matches], int)
+        self.points = np.array([m.point_model for m in matches], float).reshape(-1, 3)
+        self.pixels = np.array([m.pixel for m in matches], float).reshape(-1, 2)
+        self.inv_sigma = 1.0 / np.array([m.sigma_px for m in matches], float)
+        self.pose_key, self.dofs_key = pose_key, dofs_key
+        self.slots = offset_slots            # per keypoint: index of its offset key, or None
+        self.n_offsets = n_offsets
+        self.loss, self.k = loss, threshold
+        self.n = len(matches)
+        self.dof_n = model.n_dofs
 
     def __call__(self, this: gtsam.CustomFactor, values: gtsam.Values,
                  jacobians: list | None) -> np.ndarray:
         pose = values.atPose3(self.pose_key)
         q = values.atVector(self.dofs_key) if self.dofs_key is not None else np.zeros(0)
-        P = self.point
-        if self.offset_key is not None:
-            P = P + values.atVector(self.offset_key).reshape(1, 3)
+        P = self.points
+        keys = this.keys()
+        first_offset = 1 + (self.dofs_key is not None)
+        if self.n_offsets:
+            P = P.copy()
+            for i, slot in enumerate(self.slots):
+                if slot is not None:
+                    P[i] += values.atVector(keys[first_offset + slot])
         kin = self.model.kinematics(pose, q)
-        P_c, J_c = self.model.points_cam_jacobian(kin, self.part, P)
+        P_c, J_c = self.model.points_cam_jacobian(kin, self.parts, P)
         pix, valid, J_pix = self.camera.project_jacobian(P_c)
-        if not valid[0]:
-            if jacobians is not None:
-                jacobians[0] = np.zeros((2, 6))
-                i = 1
-                if self.dofs_key is not None:
-                    jacobians[i] = np.zeros((2, self.k))
-                    i += 1
-                if self.offset_key is not None:
-                    jacobians[i] = np.zeros((2, 3))
-            return np.full(2, BEHIND_CAMERA_ERROR)
-        e = (pix[0] - self.pixel) * self.inv_sigma
+        e = np.where(valid[:, None], (np.nan_to_num(pix) - self.pixels), BEHIND_CAMERA_ERROR)
+        e = e * np.where(valid, self.inv_sigma, 1.0)[:, None]                  # (n, 2)
         if jacobians is not None:
-            H = J_pix[0] @ J_c[0] * self.inv_sigma          # (2, 6 + k)
+            H = np.einsum("nij,njk->nik", J_pix, J_c) * self.inv_sigma[:, None, None]  # (n,2,d)
+            H[~valid] = 0.0
+            Ho = None
+            if self.n_offsets:
+                Ho = np.zeros((self.n, 2, 3 * self.n_offsets))
+                for i, slot in enumerate(self.slots):
+                    if slot is not None and valid[i]:
+                        R_part = kin.cam_T_parts[self.parts[i], :3, :3]
+                        Ho[i, :, 3 * slot:3 * slot + 3] = J_pix[i] @ R_part * self.inv_sigma[i]
+        if self.loss is not None:
+            r = np.linalg.norm(e, axis=1)
+            rho, drho = _rho(self.loss, self.k, r)
+            sq = np.sqrt(2.0 * rho)
+            small = r < 1e-9
+            safe_r = np.where(small, 1.0, r)
+            a = np.where(small, 1.0, sq / safe_r)
+            b = np.where(small | (sq < 1e-12), 1.0, drho / np.where(sq < 1e-12, 1.0, sq))
+            u = e / safe_r[:, None]
+            if jacobians is not None:
+                def robust(Hx):
+                    uH = np.einsum("ni,nik->nk", u, Hx)
+                    return a[:, None, None] * Hx + (b - a)[:, None, None] * \
+                        u[:, :, None] * uH[:, None, :]
+                H = robust(H)
+                if Ho is not None:
+                    Ho = robust(Ho)
+            e = a[:, None] * e
+        if jacobians is not None:
+            H = H.reshape(2 * self.n, -1)
             jacobians[0] = H[:, :6]
             i = 1
             if self.dofs_key is not None:
                 jacobians[i] = H[:, 6:]
                 i += 1
-            if self.offset_key is not None:
-                R_part = kin.cam_T_parts[self.part[0], :3, :3]
-                jacobians[i] = J_pix[0] @ R_part * self.inv_sigma
-        return e
+            if Ho is not None:
+                Ho = Ho.reshape(2 * self.n, -1)
+                for s_ in range(self.n_offsets):
+                    jacobians[i + s_] = Ho[:, 3 * s_:3 * s_ + 3]
+        return e.reshape(-1)
 
 
 def keypoint_factors(model: ArticulatedModel, camera: Camera,
@@ -171,7 +225,12 @@ def keypoint_factors(model: ArticulatedModel, camera: Camera,
                      loss: str | None = "huber", threshold: float | None = None,
                      offset_keys: dict[str, int] | None = None
                      ) -> list[gtsam.NonlinearFactor]:
-    """One robust reprojection factor per keypoint, for any GTSAM graph.
+    """The keypoints of one frame as one robust reprojection factor, for any GTSAM graph.
+
+    Its error is, keypoint by keypoint, the whitened reprojection error ``e`` (pixels over the
+    keypoint's sigma) robustified on its own (``|e'|²/2 = rho(|e|)``, see
+    :class:`_KeypointsError`), 2 rows per keypoint in the order of ``matches``, on a
+    ``noiseModel.Unit``.
 
     Parameters
     ----------
@@ -194,7 +253,7 @@ def keypoint_factors(model: ArticulatedModel, camera: Camera,
     Returns
     -------
     factors : list of gtsam.CustomFactor
-        In the order of ``matches``.
+        One factor (empty without keypoints).
 
     Raises
     ------
@@ -208,19 +267,24 @@ def keypoint_factors(model: ArticulatedModel, camera: Camera,
     if threshold is not None and not (isinstance(threshold, (int, float))
                                       and math.isfinite(threshold) and threshold > 0):
         raise InputError(f"expected a positive number, got {threshold!r}", None, "threshold")
+    if not checked:
+        return []
+    k = KEYPOINT_LOSSES[loss][1] if loss is not None and threshold is None else threshold
     dk = dofs_key if model.n_dofs else None
-    out = []
+    offset_list: list[int] = []
+    slots: list[int | None] = []
     for m in checked:
         ok = (offset_keys or {}).get(m.name)
-        keys = [pose_key] + ([dk] if dk is not None else []) + ([ok] if ok is not None else [])
-        noise: gtsam.noiseModel.Base = gtsam.noiseModel.Unit.Create(2)
-        if loss is not None:
-            est, default = KEYPOINT_LOSSES[loss]
-            noise = gtsam.noiseModel.Robust.Create(
-                est.Create(default if threshold is None else float(threshold)), noise)
-        out.append(gtsam.CustomFactor(noise, keys,
-                                      _KeypointError(model, camera, m, pose_key, dk, ok)))
-    return out
+        if ok is None:
+            slots.append(None)
+            continue
+        if ok not in offset_list:
+            offset_list.append(ok)
+        slots.append(offset_list.index(ok))
+    keys = [pose_key] + ([dk] if dk is not None else []) + offset_list
+    err = _KeypointsError(model, camera, checked, pose_key, dk, slots, len(offset_list), loss,
+                          float(k) if k is not None else 0.0)
+    return [gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * len(checked)), keys, err)]
 
 
 def keypoint_residuals_px(model: ArticulatedModel, camera: Camera,

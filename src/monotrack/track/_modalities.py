@@ -50,6 +50,13 @@ def _swap_sides(keypoint_map: dict[str, str]) -> dict[str, str]:
     return out
 
 
+def _distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Median distance between corresponding finite rows (inf when none)."""
+    d = np.linalg.norm(a - b, axis=1)
+    d = d[np.isfinite(d)]
+    return float(np.median(d)) if d.size else np.inf
+
+
 def default_keypoint_map(model: ArticulatedModel, side: str) -> dict[str, str]:
     """The detector keypoints of the model's landmarks for one side (``left`` / ``right``).
 
@@ -97,6 +104,8 @@ class KeypointModality:
         self.camera = camera
         self.keypoint_map = dict(keypoint_map)
         self.settings = settings
+        self._swapped = False            # the detector's sides are exchanged
+        self._prev: tuple | None = None  # the previous detection's (own side, other side) pixels
 
     def sigma_px(self, detection) -> float:
         """The base standard deviation of this detection's keypoints: a fraction of the
@@ -106,30 +115,52 @@ class KeypointModality:
         diag = float(np.linalg.norm(P.max(axis=0) - P.min(axis=0))) if len(P) >= 2 else 0.0
         return max(self.settings.min_sigma_px, self.settings.sigma_rel * diag)
 
-    def matches(self, detection, near=None) -> list[KeypointMatch]:
+    def matches(self, detection) -> list[KeypointMatch]:
         """The detection's confident keypoints as matches (none without a detection).
 
-        Detectors swap a person's left and right legs at times (seen from the side the two
-        legs look alike). With ``near = (cam_T_model, dofs)`` (the prediction) the keypoints of
-        the other side are also tried, and the side whose keypoints lie closer to the
-        projected landmarks is taken.
+        Detectors exchange a person's left and right labels at times (seen from the side the
+        two legs look alike). A relabelling shows in the detector's own output as both legs'
+        keypoints jumping to where the other leg's were in the previous detection; when that
+        is clearly so (the crossed assignment costs less than half the straight one) the sides
+        are swapped from then on. The prediction is not used for this: when the legs cross,
+        the nearer leg is as likely the wrong one (measured on the Sports2D walker).
         """
         if detection is None:
             return []
-        out = self._matches(detection, self.keypoint_map)
-        if near is None:
-            return out
         other = _swap_sides(self.keypoint_map)
-        alt = self._matches(detection, other) if other else []
-        if not alt:
-            return out
-        if not out:
-            return alt
+        if other:
+            cur = (self._pixels(detection, self.keypoint_map), self._pixels(detection, other))
+            if self._swapped:
+                cur = (cur[1], cur[0])
+            if self._prev is not None:
+                same = _distance(cur[0], self._prev[0]) + _distance(cur[1], self._prev[1])
+                crossed = _distance(cur[0], self._prev[1]) + _distance(cur[1], self._prev[0])
+                if np.isfinite(crossed) and crossed < 0.5 * same:
+                    self._swapped = not self._swapped
+                    cur = (cur[1], cur[0])
+            self._prev = cur
+        return self._matches(detection, other if (other and self._swapped)
+                             else self.keypoint_map)
 
-        def score(ms):
-            e = self.normalized_errors(ms, *near)
-            return float(np.median(e)) if len(e) else np.inf
-        return alt if score(alt) < score(out) else out
+    @staticmethod
+    def _pixels(detection, keypoint_map: dict[str, str]) -> np.ndarray:
+        names = list(detection.names)
+        out = np.full((len(keypoint_map), 2), np.nan)
+        for i, kp in enumerate(keypoint_map.values()):
+            if kp in names:
+                out[i] = detection.pixels[names.index(kp)]
+        return out
+
+    def state(self) -> dict:
+        """The left/right bookkeeping, for checkpoints (plain lists)."""
+        return {"swapped": bool(self._swapped),
+                "prev": None if self._prev is None else [p.tolist() for p in self._prev]}
+
+    def load_state(self, d: dict | None) -> None:
+        d = d or {}
+        self._swapped = bool(d.get("swapped", False))
+        prev = d.get("prev")
+        self._prev = None if prev is None else tuple(np.asarray(p, float) for p in prev)
 
     def _matches(self, detection, keypoint_map: dict[str, str]) -> list[KeypointMatch]:
         s = self.settings

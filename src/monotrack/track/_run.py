@@ -260,7 +260,8 @@ def track_video(video: str | Path, model: ArticulatedModel, camera: Camera, init
                 mode: str = "filter", lag: int | None = None,
                 config: TrackerConfig | None = None, overlay: str | Path | None = None,
                 progress: bool = True, store_matches: bool = True,
-                resume: bool = False, detections=None) -> dict:
+                resume: bool = False, detections=None,
+                working_width: int | None = None) -> dict:
     """Track a video from its initial pose and write OUT (see the module docstring).
 
     Parameters
@@ -298,6 +299,12 @@ def track_video(video: str | Path, model: ArticulatedModel, camera: Camera, init
         A person detector's keypoints and masks per frame (``monotrack detect``): keypoint
         factors, mask-selected limbs and texture points, and the agreement checks of
         ``tracked`` (docs/tracker.md, "Real video").
+    working_width : int, optional
+        Track on frames resized to this width (a wider video is shrunk, with the camera and
+        the detections; the poses are metric and unchanged): an HD video is tracked at about
+        the resolution the tracker's pixel settings were made for, several times faster.
+        ``track.json``'s ``camera`` is then the working camera (the stored matches are in its
+        pixels) and ``camera_full`` the given one.
 
     Returns
     -------
@@ -319,6 +326,18 @@ def track_video(video: str | Path, model: ArticulatedModel, camera: Camera, init
     if (reader.width, reader.height) != (camera.width, camera.height):
         raise InputError(f"the camera is {camera.width}x{camera.height} but the video's frames "
                          f"are {reader.width}x{reader.height}", video)
+    full_camera = camera
+    scale = 1.0
+    if working_width is not None:
+        if isinstance(working_width, bool) or not isinstance(working_width, (int, np.integer)) \
+                or working_width < 16:
+            raise InputError(f"expected a width of at least 16 pixels, got {working_width!r}",
+                             None, "--working-width")
+        if working_width < camera.width:
+            scale = working_width / camera.width
+            camera = camera.scaled(scale)
+            if detections is not None:
+                detections = _ScaledDetections(detections, scale, (camera.width, camera.height))
     fps = fps or reader.fps
     if not fps:
         raise InputError("the frame rate is unknown (a frame folder has none): give --fps",
@@ -334,11 +353,17 @@ def track_video(video: str | Path, model: ArticulatedModel, camera: Camera, init
         raise InputError("an overlay cannot be resumed; draw it in a separate run", None,
                          "--overlay")
     if resume and (out / "track.json").exists():  # the interrupted run's mode and lag
+        saved = None
         try:
             saved = json.loads((out / "track.json").read_text())
             mode, lag = saved.get("mode", mode), saved.get("lag", lag)
-        except (OSError, ValueError):
-            pass
+        except (OSError, ValueError, AttributeError):
+            saved = None
+        if isinstance(saved, dict) and saved.get("working_width") != (
+                camera.width if scale != 1.0 else None):
+            raise InputError("the interrupted run was tracked at another working width "
+                             f"({saved.get('working_width')}); resume with the same "
+                             "--working-width", None, "--working-width")
     config = config or TrackerConfig()
     tracker = Tracker(model, camera, fps, config)
     k = model.n_dofs
@@ -369,6 +394,8 @@ def track_video(video: str | Path, model: ArticulatedModel, camera: Camera, init
         (out / "track.json").write_text(json.dumps({
             "video": str(Path(video).resolve()), "fps": fps, "mode": mode, "lag": lag,
             "model_dofs": model.dof_names, "camera": camera.to_dict(), "config": asdict(config),
+            **({"camera_full": full_camera.to_dict(), "working_width": camera.width}
+               if scale != 1.0 else {}),
             "init": {"frame": start, "rvec": rvec0.tolist(), "tvec": tvec0.tolist(),
                      "dofs": np.asarray(init.dofs, float).tolist()}}, indent=2) + "\n")
         stream.write_text(",".join(pose_header(model)) + "\n")
@@ -393,6 +420,9 @@ def track_video(video: str | Path, model: ArticulatedModel, camera: Camera, init
     with stream.open("a", buffering=1) as fh, cov_bin.open("ab") as cb:
         try:
             for idx, image in reader.frames(start, end):
+                if scale != 1.0:
+                    image = cv2.resize(image, (camera.width, camera.height),
+                                       interpolation=cv2.INTER_AREA)
                 det = detections.detection(idx) if detections is not None else None
                 if idx == first_frame and not resume:
                     r = tracker.initialize(idx, image, init.cam_T_model, init.dofs, init.pixels,
@@ -464,6 +494,25 @@ def track_video(video: str | Path, model: ArticulatedModel, camera: Camera, init
     if mode != "filter":
         smooth_tracked(out, model, mode, lag, out=out, progress=False)
     return summary
+
+
+class _ScaledDetections:
+    """A detection track seen at a working resolution (pixels and masks resized)."""
+
+    def __init__(self, track, scale: float, size: tuple[int, int]):
+        self.track, self.scale, self.size = track, float(scale), size
+
+    def detection(self, frame: int):
+        from monotrack.detect import PersonDetection
+
+        d = self.track.detection(frame)
+        if d is None:
+            return None
+        mask = None if d.mask is None else cv2.resize(
+            np.asarray(d.mask, np.float32), self.size, interpolation=cv2.INTER_LINEAR)
+        return PersonDetection(tuple(d.names), (np.asarray(d.pixels, float) + 0.5) * self.scale
+                               - 0.5, np.asarray(d.confidence, float), mask,
+                               image_size=self.size)
 
 
 def _write_results(out: Path, model: ArticulatedModel, res, fps: float, rows: dict) -> None:

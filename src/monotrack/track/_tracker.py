@@ -160,6 +160,9 @@ class TrackerConfig:
     keypoint_sigma_rel : float
         Standard deviation of a fully confident keypoint as a fraction of the person's size in
         the image (the diagonal of the detected keypoints' box); divided by the confidence.
+        0.5 %: MediaPipe's right hip, knee and ankle triangulated from two calibrated views of
+        the Pose2Sim demo reproject within 3-3.5 px median (5 px RMS) of its detections, on a
+        person about 1500 px tall (docs/real_clips.md).
     keypoint_min_sigma_px : float
         ... and at least this, pixels.
     keypoint_min_confidence : float
@@ -232,7 +235,7 @@ class TrackerConfig:
     reinit_sigma: tuple[float, float, float] = (3.0, 0.02, 5.0)
     reinit_search_factor: float = 3.0
     side: str = "right"
-    keypoint_sigma_rel: float = 0.01
+    keypoint_sigma_rel: float = 0.005
     keypoint_min_sigma_px: float = 2.0
     keypoint_min_confidence: float = 0.5
     keypoint_loss: str = "huber"
@@ -873,7 +876,11 @@ class Tracker:
         state, chosen = self.estimator.add_frame_first_accepted(
             frame, [(factors, (pose, q))] if measured else [],
             lambda st: self._plausible(st, kp, mask, None, verdict))
-        status = "tracked" if chosen is not None else "predicted"
+        if chosen is not None and not self._informed(state, verdict):
+            chosen_weak = True
+        else:
+            chosen_weak = False
+        status = "tracked" if chosen is not None and not chosen_weak else "predicted"
         self._first_frame = frame
         self._last_good = frame if chosen is not None else frame - 1
         self._last_good_state = state
@@ -882,13 +889,13 @@ class Tracker:
         self.log.append(f"frame {frame}: registered on {len(edge_matches)} limbs of {tried}"
                         + (f" and {len(kp)} keypoints" if kp else "")
                         + f"; {len(pts)} texture points"
-                        + ("" if chosen is not None else
+                        + ("" if status == "tracked" else
                            "; not confirmed: " + (verdict[-1] if verdict else "too few matches")))
         return FrameResult(frame, state, status, 0, len(edge_matches), 0, tried,
                            self._rms_px(state, (), edge_matches), [], edge_matches,
                            _time.perf_counter() - t0, [], kp if chosen is not None else [],
-                           "" if chosen is not None else (verdict[-1] if verdict else
-                                                          "too few matches"))
+                           "" if status == "tracked" else (verdict[-1] if verdict else
+                                                           "too few matches"))
 
     # ------------------------------------------------------------------------ verdicts
     def _use_detection(self, detection) -> np.ndarray | None:
@@ -897,21 +904,10 @@ class Tracker:
         self._person_mask = mask
         return mask
 
-    def _plausible(self, state: FrameState, kp, mask, pred: FrameState | None,
-                   why: list[str]) -> bool:
-        """Whether an estimate may be called ``tracked``: DOFs inside their (widened) limits,
-        within :attr:`TrackerConfig.max_innovation` of the prediction, keypoints within their
-        sigmas, and the rendered model on the person mask. A refusal's reason goes to ``why``.
-        """
+    def _informed(self, state: FrameState, why: list[str]) -> bool:
+        """Whether a measured estimate knows the root position and the required DOFs well
+        enough to be called ``tracked`` (posterior sigmas; the reason goes to ``why``)."""
         c = self.config
-        if self._limits is not None:
-            lo, hi = self._limits
-            bad = np.flatnonzero((state.dofs < lo) | (state.dofs > hi))
-            if bad.size:
-                i = int(bad[0])
-                why.append(f"{self.model.dof_names[i]} = {np.degrees(state.dofs[i]):.1f} deg "
-                           "is outside its limits")
-                return False
         if state.covariance is not None:
             sd = np.sqrt(np.maximum(np.diag(state.covariance), 0.0))
             # translation sigmas of the root in the camera frame (local coordinates rotate)
@@ -928,6 +924,23 @@ class Tracker:
                 i = int(bad[0])
                 why.append(f"{self.model.dof_names[i]} is known to "
                            f"{np.degrees(sd[6 + i]):.0f} deg only")
+                return False
+        return True
+
+    def _plausible(self, state: FrameState, kp, mask, pred: FrameState | None,
+                   why: list[str]) -> bool:
+        """Whether an estimate may enter the filter: DOFs inside their (widened) limits,
+        within :attr:`TrackerConfig.max_innovation` of the prediction, keypoints within their
+        sigmas, and the rendered model on the person mask. A refusal's reason goes to ``why``.
+        """
+        c = self.config
+        if self._limits is not None:
+            lo, hi = self._limits
+            bad = np.flatnonzero((state.dofs < lo) | (state.dofs > hi))
+            if bad.size:
+                i = int(bad[0])
+                why.append(f"{self.model.dof_names[i]} = {np.degrees(state.dofs[i]):.1f} deg "
+                           "is outside its limits")
                 return False
         if pred is not None and pred.covariance is not None:
             d = 6 + self.model.n_dofs
@@ -1001,8 +1014,7 @@ class Tracker:
         c = self.config
         pred = self.estimator.predict(frame)
         mask = self._use_detection(detection)
-        kp = (self.keypoints.matches(detection, near=(pred.pose, pred.dofs))
-              if self.keypoints is not None else [])
+        kp = self.keypoints.matches(detection) if self.keypoints is not None else []
         centre = pred
         if kp:
             if frame - self._last_good >= c.reinit_after:
@@ -1060,9 +1072,13 @@ class Tracker:
         if chosen is not None and not (quality_ok and chosen == 0):
             pm, em, tracks = [], [], []  # keypoints alone measured the frame
         if chosen is not None:
-            status = "tracked"
+            # measured: the filter keeps it; tracked only if it knows enough (else predicted,
+            # with the reason)
+            status = "tracked" if self._informed(state, verdict) else "predicted"
             self._last_good = frame
             self._last_good_state = state
+            if status != "tracked":
+                self.log.append(f"frame {frame}: measured, not tracked: {verdict[-1]}")
         else:
             if frame - self._last_good >= c.reinit_after and not kp:
                 r = self._reinitialize(frame, image, t0, detection, kp)
@@ -1074,15 +1090,15 @@ class Tracker:
                 self.log.append(f"frame {frame}: not tracked: {verdict[-1]}")
         rendering = render(self.model, self.camera, state.pose, state.dofs)
         self._last_rendering = rendering
-        if status == "tracked":
+        if chosen is not None:
             self._renew(frame, image, rendering)
         else:
             self.points.frame = frame  # keep the renewal schedule's clock
         return FrameResult(frame, state, status, len(pm), len(em), n_pt_tried, n_limb_tried,
                            self._rms_px(state, pm, em), pm, em, _time.perf_counter() - t0,
                            tracks, kp if chosen is not None else [],
-                           "" if chosen is not None else (verdict[-1] if verdict else
-                                                          "too few consistent matches"))
+                           "" if status == "tracked" else (verdict[-1] if verdict else
+                                                           "too few consistent matches"))
 
     def _reinitialize(self, frame: int, image: np.ndarray, t0: float, detection=None,
                       kp=()) -> FrameResult | None:
@@ -1106,19 +1122,26 @@ class Tracker:
             # the prediction (its covariance grew while the leg was not seen), rotations widened:
             # the keypoints move it where the leg is; its depth stays what the motion allows
             # (three keypoints do not fix a depth)
+            # centred on the last good pose, not the prediction's mean: after a long gap a stale
+            # velocity extrapolates the knee far past its limits
             pred = self.estimator.predict(frame)
             d = 6 + self.model.n_dofs
             P = pred.covariance[:d, :d].copy()
             wide = np.radians(30.0) ** 2
             P[:3, :3] += wide * np.eye(3)
+            dofs0 = np.asarray(good.dofs, float)
+            if self._limits is not None:
+                dofs0 = np.clip(dofs0, *self._limits)
             start_pose, start_dofs = self._anchor(
-                frame, FrameState(pred.pose, pred.dofs, None, P), kp)
+                frame, FrameState(good.pose, dofs0, None, P), kp)
         n_log = len(self.log)
         r = self.initialize(frame, image, start_pose, start_dofs, sigma=c.reinit_sigma,
                             search_factor=c.reinit_search_factor, detection=detection)
         limbs_ok = (r.n_limbs >= c.min_observations and r.rms_px <= c.max_rms_px
                     and r.n_limbs >= 2 * c.min_match_fraction * max(r.n_limbs_tried, 1))
-        if r.status == "tracked" and (limbs_ok or r.n_keypoints):
+        # accepted when its limbs hold, or when its keypoints measured it (then it may still
+        # be only `predicted`: measured, but not knowing its depth well enough)
+        if (r.status == "tracked" and limbs_ok) or r.n_keypoints:
             r.seconds = _time.perf_counter() - t0
             self.log.append(f"frame {frame}: lost since frame {saved[4] + 1}; re-initialised on "
                             f"{r.n_limbs} limbs" + (f" and {r.n_keypoints} keypoints"
@@ -1177,7 +1200,8 @@ class Tracker:
                 "last_good_state": None if self._last_good_state is None else (
                     self._last_good_state.pose.matrix(), self._last_good_state.dofs,
                     self._last_good_state.velocity, self._last_good_state.covariance),
-                "config": asdict(self.config), "dof_names": self.model.dof_names}
+                "config": asdict(self.config), "dof_names": self.model.dof_names,
+                "keypoints": None if self.keypoints is None else self.keypoints.state()}
 
     def load_state_dict(self, d: dict) -> None:
         """Continue from :meth:`state_dict` (the same model, camera and config)."""
@@ -1205,3 +1229,5 @@ class Tracker:
         g = d["last_good_state"]
         self._last_good_state = None if g is None else FrameState(gtsam.Pose3(g[0]), *g[1:])
         self._last_rendering = render(self.model, self.camera, pose, state.dofs)
+        if self.keypoints is not None:
+            self.keypoints.load_state(d.get("keypoints"))
