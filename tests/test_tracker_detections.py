@@ -257,3 +257,52 @@ def test_legs_crossing_do_not_swap_the_sides(clip):
                  detections=lambda k: dets[k])
     assert tr.keypoints.state()["swapped"] is False
     assert [r.status for r in res].count("tracked") >= 38
+
+
+def test_cli_model_scale_and_init_from_detections(clip, tmp_path):
+    """`monotrack model scale` then `monotrack init --detections`: a pose from keypoints, the
+    checks recorded; a detection that contradicts the model is refused unless --force."""
+    import json
+
+    from monotrack.cli import main
+    from monotrack.detect import FakeDetector, detect_video, save_detections
+    from monotrack.model import leg_lengths
+
+    d, model, camera, truth, frames = clip
+    assert main(["model", "scale", "--model", str(d / "model"), "--out", str(tmp_path / "m"),
+                 "--segment-lengths", "0.45,0.41"]) == 0
+    scaled = load_model(tmp_path / "m")
+    assert leg_lengths(scaled)["thigh"] == pytest.approx(0.45)
+    assert main(["model", "scale", "--model", str(d / "model"), "--out", str(tmp_path / "x"),
+                 "--segment-lengths", "0.45"]) == 2
+    dets = [detection_at(model, camera, truth.pose(i), truth.dofs[i]) for i in range(3)]
+    fake = FakeDetector(np.stack([x.pixels for x in dets]), np.stack([x.confidence for x in dets]),
+                        image_size=(camera.width, camera.height))
+    track = detect_video(((i, np.zeros((camera.height, camera.width, 3), np.uint8))
+                          for i in range(3)), fake, progress=False)
+    save_detections(tmp_path / "det.npz", track)
+    out = tmp_path / "init.json"
+    assert main(["init", str(d / "frames"), "--model", str(d / "model"), "--camera",
+                 str(d / "camera.json"), "--detections", str(tmp_path / "det.npz"), "--frame",
+                 "1", "--out", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["frame"] == 1 and data["init"]["method"] == "keypoints"
+    assert abs(data["dofs"]["knee_flexion"] - truth.dofs[1][0]) < np.radians(15)
+    # an ankle keypoint 200 px below the leg: three points alone are fitted by a leg at half
+    # the distance; the person mask shows it is not the person's leg: refused, nothing
+    # written; --force writes it with its problems
+    bad = [detection_at(model, camera, truth.pose(i), truth.dofs[i]) for i in range(3)]
+    px = np.stack([x.pixels for x in bad])
+    names = list(bad[0].names)
+    px[:, names.index("right_ankle")] += [0.0, 200.0]
+    fake = FakeDetector(px, np.stack([x.confidence for x in bad]),
+                        masks=np.stack([x.mask for x in bad]))
+    track = detect_video(((i, np.zeros((camera.height, camera.width, 3), np.uint8))
+                          for i in range(3)), fake, progress=False)
+    save_detections(tmp_path / "bad.npz", track)
+    out2 = tmp_path / "init2.json"
+    args = ["init", str(d / "frames"), "--model", str(d / "model"), "--camera",
+            str(d / "camera.json"), "--detections", str(tmp_path / "bad.npz"), "--frame", "1",
+            "--out", str(out2)]
+    assert main(args) == 2 and not out2.exists()
+    assert main(args + ["--force"]) == 0 and "problems" in json.loads(out2.read_text())

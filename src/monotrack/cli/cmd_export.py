@@ -6,6 +6,8 @@ Grood & Suntay knee angles in degrees to an OpenSim .mot. See docs/biomech.md.
 
 from __future__ import annotations
 
+import sys
+
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +43,12 @@ def run(args) -> int:
     from monotrack.cli.cmd_energy import gravity_for, read_poses_arg
 
     poses_path, model, table = read_poses_arg(args.poses, args.model)
+    # lost frames have no pose (NaN rows): written as missing (NaN) values, and said
+    lost = int(sum(not (np.all(np.isfinite(table.rvec[i])) and np.all(np.isfinite(table.tvec[i]))
+                        and np.all(np.isfinite(table.dofs[i]))) for i in range(len(table))))
+    if lost:
+        print(f"monotrack: warning: {poses_path}: {lost} lost frames have no pose; they are "
+              "written as missing (NaN) values", file=sys.stderr)
     n = len(table)
     if n < 2:
         raise InputError("need at least two frames", poses_path)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from monotrack.errors import InputError
 
 
@@ -18,6 +20,14 @@ def register(sub) -> None:
     how = p.add_mutually_exclusive_group(required=True)
     how.add_argument("--landmarks", metavar="CLICKS", help="clicks.json: clicked landmarks")
     how.add_argument("--auto", action="store_true", help="automatic initialisation")
+    how.add_argument("--detections", metavar="NPZ",
+                     help="detections.npz (monotrack detect): the pose from the person's "
+                          "keypoints, the depth from the model's segment lengths (scale the "
+                          "model to the subject first: monotrack model scale)")
+    p.add_argument("--side", choices=["right", "left"], default="right",
+                   help="--detections: which leg the model is (default right)")
+    p.add_argument("--force", action="store_true",
+                   help="write init.json even when the checks fail (they are printed)")
     p.add_argument("--out", required=True, help="init.json to write")
     p.add_argument("--frame", type=int,
                    help="frame to solve (default: the clicks' frame, or 0 with --auto)")
@@ -44,13 +54,32 @@ def _read_frame(path, frame: int):
                      "--frame")
 
 
+#: a manual init whose clicks fit worse than this many --click-sigma is refused
+CLICK_RMS_SIGMAS = 3.0
+#: below this silhouette IoU an init is written with a warning
+MIN_IOU = 0.5
+
+
+def _check_and_write(args, model, frame, cam_T_model, dofs, pixels, problems, extra) -> None:
+    """Refuse (exit 2, one line) when a check failed, unless --force; then write init.json."""
+    from monotrack.io import write_init
+
+    if problems and not args.force:
+        raise InputError("not written: " + "; ".join(problems) + " (--force writes it anyway)",
+                         None, "--out")
+    for p in problems:
+        print(f"monotrack: warning: {p}", file=sys.stderr)
+    if problems:
+        extra = {**extra, "problems": problems}
+    write_init(args.out, frame, cam_T_model, dofs, model.dof_names, pixels=pixels, extra=extra)
+
+
 def run(args) -> int:
     import cv2
     import numpy as np
 
     from monotrack import load_camera, load_model
     from monotrack.init import auto_init, init_overlay, manual_init, read_clicks
-    from monotrack.io import write_init
 
     model = load_model(args.model)
     camera = load_camera(args.camera)
@@ -63,6 +92,30 @@ def run(args) -> int:
     if image.shape != (camera.height, camera.width):
         raise InputError(f"the frames are {image.shape[1]}x{image.shape[0]}, the camera "
                          f"{camera.width}x{camera.height}", args.video)
+    problems: list[str] = []
+    if args.detections:
+        from monotrack.detect import load_detections
+        from monotrack.init import init_from_keypoints
+
+        det = load_detections(args.detections).detection(frame)
+        if det is None:
+            raise InputError(f"no person detected on frame {frame}", args.detections,
+                             "--frame")
+        ki = init_from_keypoints(model, camera, det, side=args.side)
+        problems = list(ki.problems)
+        _check_and_write(args, model, frame, ki.cam_T_model, ki.dofs, None, problems, {
+            "init": {"method": "keypoints", "detections": str(args.detections),
+                     "side": args.side, "keypoint_rms_px": ki.rms_px,
+                     "depth_bound_m": ki.depth_bound_m, "mask_inside": ki.mask_inside}})
+        if args.overlay:
+            over = init_overlay(image, model, camera, ki.cam_T_model, ki.dofs, None)
+            if not cv2.imwrite(str(args.overlay), over):
+                raise InputError("cannot write the overlay image (use a .png name)",
+                                 args.overlay)
+        print(f"keypoint init of frame {frame}: keypoint RMS {ki.rms_px:.1f} px, hip at "
+              f"{ki.cam_T_model.translation()[2]:.2f} m (depth bound {ki.depth_bound_m:.2f} m)"
+              f"; wrote {args.out}")
+        return 0
     if clicks is not None:
         result = manual_init(model, camera, image, clicks, sigma_px=args.click_sigma)
         how = "manual"
@@ -80,8 +133,19 @@ def run(args) -> int:
         extra = {"init": {"method": "auto", "iou": result.iou, "limb_rms_px": result.rms_px,
                           "n_limbs": result.n_limbs}}
         pixels = None
-    write_init(args.out, frame, result.cam_T_model, result.dofs, model.dof_names,
-               pixels=pixels, extra=extra)
+    if clicks is not None and result.rms_px > CLICK_RMS_SIGMAS * args.click_sigma:
+        problems.append(f"the clicks fit at {result.rms_px:.1f} px RMS, more than "
+                        f"{CLICK_RMS_SIGMAS:g} x --click-sigma ({args.click_sigma:g} px)")
+    lims = np.asarray(model.dof_limits, float).reshape(-1, 2)
+    for i, n in enumerate(model.dof_names):
+        if np.all(np.isfinite(lims[i])) and not lims[i, 0] <= result.dofs[i] <= lims[i, 1]:
+            problems.append(f"{n} = {np.degrees(result.dofs[i]):.1f} deg is outside its "
+                            "limits")
+    if np.isfinite(result.iou) and result.iou < MIN_IOU:
+        print(f"monotrack: warning: the model covers its silhouette at IoU {result.iou:.2f} "
+              f"only (below {MIN_IOU:g}): check the overlay", file=sys.stderr)
+    _check_and_write(args, model, frame, result.cam_T_model, result.dofs, pixels, problems,
+                     extra)
     if args.overlay:
         over = init_overlay(image, model, camera, result.cam_T_model, result.dofs, clicks)
         if not cv2.imwrite(str(args.overlay), over):

@@ -49,6 +49,19 @@ def register(sub) -> None:
                        metavar=("UPPER", "LOWER"), help="metres (default 0.4 0.4)")
     pipes.set_defaults(func=_build_pipes)
 
+    scale = msub.add_parser(
+        "scale", help="a thigh + shank model scaled to a subject (tape-measured lengths, or "
+                      "a height through anthropometric ratios)")
+    scale.add_argument("--model", required=True, help="model.json or its folder")
+    scale.add_argument("--out", required=True, help="folder to write the scaled model to")
+    size = scale.add_mutually_exclusive_group(required=True)
+    size.add_argument("--segment-lengths", metavar="THIGH,SHANK",
+                      help="hip-knee and knee-ankle joint-centre distances, metres")
+    size.add_argument("--height", type=float, help="the subject's height, metres")
+    scale.add_argument("--girth", type=float, default=1.0,
+                       help="scale of the cross-sections (default 1)")
+    scale.set_defaults(func=_scale)
+
     stack = msub.add_parser("leg-contours",
                             help="write the synthetic adult-male contour stack (not an MRI)")
     stack.add_argument("out", help="output JSON file or folder")
@@ -76,6 +89,36 @@ def _build_leg(args) -> int:
         raise InputError(exc.reason, args.contours, field) from None
     path = save_model(model, args.out)
     print(f"wrote {path} ({sum(len(p.mesh.faces) for p in model.parts.values())} triangles)")
+    return 0
+
+
+def _scale(args) -> int:
+    from monotrack.model import leg_lengths, leg_lengths_from_height, scale_leg
+
+    model = load_model(args.model)
+    if args.height is not None:
+        try:
+            L = leg_lengths_from_height(args.height)
+        except InputError as exc:
+            raise InputError(exc.reason, None, "--height") from None
+    else:
+        parts = args.segment_lengths.split(",")
+        try:
+            thigh, shank = (float(x) for x in parts)
+        except ValueError:
+            raise InputError(f"expected two numbers THIGH,SHANK in metres, got "
+                             f"{args.segment_lengths!r}", None, "--segment-lengths") from None
+        L = {"thigh": thigh, "shank": shank}
+    try:
+        scaled = scale_leg(model, L["thigh"], L["shank"], args.girth)
+    except InputError as exc:
+        flag = {"thigh": "--segment-lengths", "shank": "--segment-lengths",
+                "girth": "--girth"}.get(exc.field, exc.field)
+        raise InputError(exc.reason, args.model if flag == exc.field else None, flag) from None
+    path = save_model(scaled, args.out)
+    new = leg_lengths(scaled)
+    print(f"wrote {path}: thigh {new['thigh']:.3f} m, shank {new['shank']:.3f} m, girth "
+          f"x{args.girth:g}")
     return 0
 
 
