@@ -230,6 +230,7 @@ def main(argv=None) -> int:
         "cam01_median_px": float(np.median(err01)) if err01.size else None,
         "cam01_within_25px": float(np.mean(err01 <= 25)) if err01.size else 0.0,
         "cam01_frames": int(err01.size),
+        "cam01_px": [round(float(v), 1) for v in err01],
         "track_frames_per_second": summary["frames_per_second"], "seconds": seconds,
         "subject_lengths_m": L,
     }

@@ -202,6 +202,11 @@ def test_working_resolution_gives_the_same_metric_poses(clip, tmp_path):
     with pytest.raises(Exception, match="working width"):
         track_video(d / "frames", model, camera, init, out, fps=60.0, end=20, progress=False,
                     detections=Dets(), resume=True)
+    with pytest.raises(Exception, match="without detections|other detections"):
+        track_video(d / "frames", model, camera, init, out, fps=60.0, end=20, progress=False,
+                    resume=True, working_width=320)
+    meta = json.loads((out / "track.json").read_text())
+    assert "detections" in meta
 
 
 def test_scaled_camera_projects_to_scaled_pixels():
@@ -306,3 +311,28 @@ def test_cli_model_scale_and_init_from_detections(clip, tmp_path):
             "--out", str(out2)]
     assert main(args) == 2 and not out2.exists()
     assert main(args + ["--force"]) == 0 and "problems" in json.loads(out2.read_text())
+
+
+@pytest.mark.parametrize("mode", ["batch", "fixed-lag"])
+def test_smoothing_over_lost_nan_rows(clip, tmp_path, mode):
+    """A run with lost (NaN) rows smooths from the last estimate before each gap, with the
+    landmark smoother (no detections) and finite results everywhere."""
+    from monotrack.track import smooth_tracked
+
+    d, model, camera, truth, frames = clip
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for k, img in enumerate(frames):
+        cv2.imwrite(str(folder / f"{k:05d}.png"), np.zeros_like(img) if 10 <= k < 24 else img)
+    init = read_init(d / "init.json", model.dof_names)
+    out = tmp_path / "out"
+    track_video(folder, model, camera, init, out, fps=60.0, progress=False)
+    status = list(read_pose_csv(out / "poses.csv", model.dof_names).extra["status"])
+    assert "lost" in status
+    info = smooth_tracked(out, model, mode, out=tmp_path / "sm", progress=False)
+    assert info["landmarks"]
+    sm = read_pose_csv(tmp_path / "sm" / "poses.csv", model.dof_names)
+    ok = [i for i, s in enumerate(status) if s != "lost"]
+    assert np.all(np.isfinite(sm.dofs[ok]))
+    flex = np.degrees(sm.dofs[ok, 0] - truth.dofs[ok, 0])
+    assert np.sqrt(np.mean(flex[:10] ** 2)) < 1.0

@@ -162,21 +162,25 @@ class PointList:
         paper).
     start_frame : int
         Index of the frame the initial points come from.
+    first_id : int
+        The first point's id (a list that replaces another one in the same sequence continues
+        its ids, so that an id names one surface point over the whole sequence).
     """
 
-    def __init__(self, data: Sequence[Any], lifetime: int = 10, start_frame: int = 0):
+    def __init__(self, data: Sequence[Any], lifetime: int = 10, start_frame: int = 0,
+                 first_id: int = 0):
         self.lifetime = check_positive_int(lifetime, "lifetime", 1)
         self.frame = int(start_frame)
-        self._next_id = 0
+        self._next_id = int(first_id)
         items = list(data)
         count = len(items)
         self._stack: list[TrackedPoint] = []          # index 0 = top
         for q, payload in enumerate(reversed(items)):
             expires = self.frame + 1 + (q * self.lifetime) // count
             self._stack.append(TrackedPoint(self._new_id(), payload, self.frame, expires))
-        # ids follow the picking order: the first picked point gets id 0
+        # ids follow the picking order: the first picked point gets id first_id
         for i, p in enumerate(reversed(self._stack)):
-            p.id = i
+            p.id = int(first_id) + i
 
     def _new_id(self) -> int:
         i = self._next_id

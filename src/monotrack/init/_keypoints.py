@@ -194,7 +194,7 @@ def init_from_keypoints(model: ArticulatedModel, camera: Camera, detection, *,
     r = kmod.normalized_errors(kp, pose, q) * np.array([m.sigma_px for m in kp])
     rms = float(np.sqrt(np.mean(r ** 2)))
     problems = []
-    size = kmod.sigma_px(detection) / max(c.keypoint_sigma_rel, 1e-9)
+    size = kmod.person_size_px(detection)
     if not rms <= max_rms_rel * size:
         problems.append(f"the keypoints fit at {rms:.1f} px RMS (more than "
                         f"{100 * max_rms_rel:.0f} % of the person's {size:.0f} px)")

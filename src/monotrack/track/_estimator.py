@@ -172,7 +172,8 @@ def _insert_state(values: gtsam.Values, keys: list[int], state: FrameState) -> N
     if state.dofs.shape[0] > 0:
         values.insert(keys[i], np.asarray(state.dofs, dtype=float))
         i += 1
-    values.insert(keys[i], np.asarray(state.velocity, dtype=float))
+    if state.velocity is not None:  # (pose, DOFs) alone: a prior without the velocity
+        values.insert(keys[i], np.asarray(state.velocity, dtype=float))
 
 
 class SequenceEstimator:

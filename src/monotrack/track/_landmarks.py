@@ -372,6 +372,9 @@ def schur_levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.V
     col, n_state, n = _columns(frames, n_dofs, landmark_keys)
     keys = sorted(col)
     err0 = err = graph.error(values)
+    if not np.isfinite(err0):
+        raise InputError("the smoothing graph's error is not finite at its starting values "
+                         "(a NaN pose among the initial guesses)", field="values")
     lam, nu = 1e-5, 2.0  # GTSAM's lambdaInitial
     it = 0
     with threadpool_limits(limits=1, user_api="blas"):  # same bytes in every process

@@ -21,13 +21,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import cv2
-import gtsam
 import numpy as np
 
 from monotrack.camera import Camera
 from monotrack.errors import InputError
 from monotrack.model import ArticulatedModel
-from monotrack.solve import KeypointMatch, keypoint_factors, keypoint_residuals_px
+from monotrack.solve import (
+    KeypointMatch,
+    keypoint_factors,
+    keypoint_residuals_px,
+    keypoint_sigma_px,
+)
 
 __all__ = ["KeypointModality", "SilhouetteModality", "default_keypoint_map"]
 
@@ -107,13 +111,18 @@ class KeypointModality:
         self._swapped = False            # the detector's sides are exchanged
         self._prev: tuple | None = None  # the previous detection's (own side, other side) pixels
 
-    def sigma_px(self, detection) -> float:
-        """The base standard deviation of this detection's keypoints: a fraction of the
-        person's size in the image (its keypoints' box diagonal), at least ``min_sigma_px``."""
+    @staticmethod
+    def person_size_px(detection) -> float:
+        """The person's size in the image: the diagonal of its finite keypoints' box, pixels."""
         P = np.asarray(detection.pixels, float)
         P = P[np.isfinite(P).all(axis=1)]
-        diag = float(np.linalg.norm(P.max(axis=0) - P.min(axis=0))) if len(P) >= 2 else 0.0
-        return max(self.settings.min_sigma_px, self.settings.sigma_rel * diag)
+        return float(np.linalg.norm(P.max(axis=0) - P.min(axis=0))) if len(P) >= 2 else 0.0
+
+    def sigma_px(self, detection) -> float:
+        """The base standard deviation of this detection's keypoints: a fraction of the
+        person's size in the image, at least ``min_sigma_px``."""
+        return max(self.settings.min_sigma_px,
+                   self.settings.sigma_rel * self.person_size_px(detection))
 
     def matches(self, detection) -> list[KeypointMatch]:
         """The detection's confident keypoints as matches (none without a detection).
@@ -172,12 +181,12 @@ class KeypointModality:
                 continue
             j = names.index(kp_name)
             px = np.asarray(detection.pixels[j], float)
-            c = float(detection.confidence[j])
-            if not (np.isfinite(px).all() and np.isfinite(c) and c >= s.min_confidence):
+            sigma = float(keypoint_sigma_px([detection.confidence[j]], base,
+                                            s.min_confidence)[0])
+            if not (np.isfinite(px).all() and np.isfinite(sigma)):
                 continue
             lm = self.model.landmarks[lm_name]
-            out.append(KeypointMatch(lm_name, lm.part, np.asarray(lm.point, float), px,
-                                     base / max(c, 1e-3)))
+            out.append(KeypointMatch(lm_name, lm.part, np.asarray(lm.point, float), px, sigma))
         return out if len(out) >= s.min_keypoints else []
 
     def factors(self, matches: list[KeypointMatch], pose_key: int, dofs_key: int) -> list:
@@ -228,7 +237,8 @@ class SilhouetteModality:
         return np.minimum(np.where(m > 0, inside, outside), 1e9) <= self.band_px
 
     def inside_fraction(self, rendered_mask: np.ndarray, mask: np.ndarray) -> float:
-        """Fraction of the rendered model's pixels that lie on the person mask (1 if empty)."""
+        """Fraction of the rendered model's pixels that lie on the person mask (0 when the
+        model renders to nothing: off the image)."""
         r = np.asarray(rendered_mask, bool)
         n = int(r.sum())
         if n == 0:
@@ -237,22 +247,3 @@ class SilhouetteModality:
 
     def agree(self, rendered_mask: np.ndarray, mask: np.ndarray | None) -> bool:
         return mask is None or self.inside_fraction(rendered_mask, mask) >= self.min_inside
-
-
-def pose_dofs_prior(pose_key: int, dofs_key: int | None, pose: gtsam.Pose3, dofs: np.ndarray,
-                    covariance: np.ndarray) -> gtsam.LinearContainerFactor:
-    """A joint Gaussian on (pose, DOFs) centred on ``(pose, dofs)`` with ``covariance``
-    ((6 + k) square, Pose3 local coordinates then the DOFs), as a linear container factor."""
-    k = len(dofs)
-    cov = 0.5 * (covariance + covariance.T)
-    L = np.linalg.cholesky(cov)
-    R = np.linalg.solve(L, np.eye(cov.shape[0]))
-    values = gtsam.Values()
-    values.insert(pose_key, pose)
-    args = [pose_key, R[:, :6]]
-    if k and dofs_key is not None:
-        values.insert(dofs_key, np.asarray(dofs, float))
-        args += [dofs_key, R[:, 6:]]
-    jf = gtsam.JacobianFactor(*args, np.zeros(cov.shape[0]), gtsam.noiseModel.Unit.Create(
-        cov.shape[0]))
-    return gtsam.LinearContainerFactor(jf, values)

@@ -326,6 +326,16 @@ def track_video(video: str | Path, model: ArticulatedModel, camera: Camera, init
     if (reader.width, reader.height) != (camera.width, camera.height):
         raise InputError(f"the camera is {camera.width}x{camera.height} but the video's frames "
                          f"are {reader.width}x{reader.height}", video)
+    detections_info = None
+    if detections is not None:
+        size = getattr(detections, "image_size", None)
+        if size is not None and tuple(int(v) for v in size) != (reader.width, reader.height):
+            raise InputError(f"the detections were made on {size[0]}x{size[1]} frames, the "
+                             f"video's are {reader.width}x{reader.height}", None, "--detections")
+        detections_info = {"frames": [int(f) for f in getattr(detections, "frames", [])][:1]
+                           + [int(f) for f in getattr(detections, "frames", [])][-1:],
+                           "detector": str(getattr(detections, "detector", ""))}
+        detections = _CoveredDetections(detections)
     full_camera = camera
     scale = 1.0
     if working_width is not None:
@@ -359,6 +369,11 @@ def track_video(video: str | Path, model: ArticulatedModel, camera: Camera, init
             mode, lag = saved.get("mode", mode), saved.get("lag", lag)
         except (OSError, ValueError, AttributeError):
             saved = None
+        if isinstance(saved, dict) and saved.get("detections") != detections_info:
+            raise InputError("the interrupted run was tracked "
+                             + ("without detections" if saved.get("detections") is None else
+                                "with other detections")
+                             + "; resume with the same --detections", None, "--detections")
         if isinstance(saved, dict) and saved.get("working_width") != (
                 camera.width if scale != 1.0 else None):
             raise InputError("the interrupted run was tracked at another working width "
@@ -396,6 +411,7 @@ def track_video(video: str | Path, model: ArticulatedModel, camera: Camera, init
             "model_dofs": model.dof_names, "camera": camera.to_dict(), "config": asdict(config),
             **({"camera_full": full_camera.to_dict(), "working_width": camera.width}
                if scale != 1.0 else {}),
+            **({"detections": detections_info} if detections_info is not None else {}),
             "init": {"frame": start, "rvec": rvec0.tolist(), "tvec": tvec0.tolist(),
                      "dofs": np.asarray(init.dofs, float).tolist()}}, indent=2) + "\n")
         stream.write_text(",".join(pose_header(model)) + "\n")
@@ -496,6 +512,21 @@ def track_video(video: str | Path, model: ArticulatedModel, camera: Camera, init
     return summary
 
 
+class _CoveredDetections:
+    """A detection track that answers None for frames it does not hold (a video longer than
+    the detections is tracked without them there, not stopped)."""
+
+    def __init__(self, track):
+        self.track = track
+        frames = getattr(track, "frames", None)
+        self._frames = None if frames is None else {int(f) for f in frames}
+
+    def detection(self, frame: int):
+        if self._frames is not None and int(frame) not in self._frames:
+            return None
+        return self.track.detection(frame)
+
+
 class _ScaledDetections:
     """A detection track seen at a working resolution (pixels and masks resized)."""
 
@@ -513,6 +544,19 @@ class _ScaledDetections:
         return PersonDetection(tuple(d.names), (np.asarray(d.pixels, float) + 0.5) * self.scale
                                - 0.5, np.asarray(d.confidence, float), mask,
                                image_size=self.size)
+
+
+def _initial_guesses(filt, prior) -> list[tuple]:
+    """Per row of a filter's table, (pose, dofs) to start smoothing from: the row, or for a
+    lost row (NaN) the last estimate before it (the operator's prior before any)."""
+    guess = (prior.pose, np.asarray(prior.dofs, float))
+    out = []
+    for i in range(len(filt)):
+        if np.all(np.isfinite(filt.dofs[i])) and np.all(np.isfinite(filt.rvec[i])) \
+                and np.all(np.isfinite(filt.tvec[i])):
+            guess = (filt.pose(i), np.asarray(filt.dofs[i], float))
+        out.append(guess)
+    return out
 
 
 def _write_results(out: Path, model: ArticulatedModel, res, fps: float, rows: dict) -> None:
@@ -635,12 +679,9 @@ def smooth_tracked(tracked: str | Path, model: ArticulatedModel, mode: str = "ba
                                     prior=prior)
             from monotrack.solve import keypoint_factors
 
-            guess = (prior.pose, prior.dofs)
+            guesses = _initial_guesses(filt, prior)
             for i, (f, pts, edges, _) in enumerate(stored):
-                if np.all(np.isfinite(filt.dofs[i])) and np.all(np.isfinite(
-                        filt.pose(i).matrix())):
-                    guess = (filt.pose(i), np.asarray(filt.dofs[i], float))
-                pose, dofs = guess  # a lost row (NaN): start from the last estimate
+                pose, dofs = guesses[i]  # a lost row (NaN): the last estimate before it
                 factors = (frame_factors(model, camera, pts, edges, X(f), Q(f), config.sigma_px,
                                          cam_T_model=pose, dofs=dofs)
                            if len(pts) + len(edges) else [])
@@ -669,6 +710,7 @@ def _smooth_landmarks(model, camera, config, fps, filt, stored, prior, accel, mo
     k = model.n_dofs
     vcols = [c for c in filt.extra if c.startswith("v_")]
     index = {int(f): i for i, f in enumerate(filt.frame)}
+    guesses = _initial_guesses(filt, prior)
     lms: dict = {}
     frames = []
     for i, (f, pts, edges, tracks) in enumerate(stored):
@@ -680,13 +722,13 @@ def _smooth_landmarks(model, camera, config, fps, filt, stored, prior, accel, mo
             if j not in lms:
                 lms[j] = [model.part_index(m.part), np.asarray(m.point_model, float),
                           np.asarray(normal, float), int(born), None]
-        frames.append(_Frame(f, FrameState(filt.pose(i), np.asarray(filt.dofs[i], float),
+        frames.append(_Frame(f, FrameState(guesses[i][0], guesses[i][1],
                                            np.nan_to_num(vel), None), pts, ids, edges))
     # the pixel each point was born at: its projection at the estimate of that frame (the
     # centre of the template its later matches are measured against)
     for j, lm in lms.items():
         i = index.get(lm[3])
-        if i is None:
+        if i is None or not np.all(np.isfinite(filt.dofs[i])):
             continue
         kin = model.kinematics(filt.pose(i), filt.dofs[i])
         P_c = model.points_cam(kin, np.array([lm[0]]), lm[1][None])

@@ -54,16 +54,22 @@ from monotrack.model import ArticulatedModel
 from monotrack.render import render
 from monotrack.solve import EdgeMatch, PointMatch, frame_factors, localize
 from monotrack.solve.motion import Q, X
-from monotrack.track._estimator import FrameState, SequenceEstimator
+from monotrack.track._estimator import FrameState, SequenceEstimator, _gaussian_prior_factor
 from monotrack.track._modalities import (
     KeypointModality,
     KeypointSettings,
     SilhouetteModality,
     default_keypoint_map,
-    pose_dofs_prior,
 )
 
 __all__ = ["FrameResult", "Tracker", "TrackerConfig", "TrackedSurfacePoint"]
+
+
+def _dof_text(model: ArticulatedModel, i: int, value: float) -> str:
+    """A DOF value for a person: degrees for a rotation, millimetres for a translation."""
+    if model.dofs[i].type == "rotation":
+        return f"{np.degrees(value):.1f} deg"
+    return f"{1000 * value:.1f} mm"
 
 
 @dataclass
@@ -271,7 +277,7 @@ class TrackerConfig:
                              field="min_keypoints")
         for name in ("keypoint_min_confidence", "min_mask_inside"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not (0 <= v <= 1):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 <= v <= 1):
                 raise InputError(f"expected a number in [0, 1], got {v!r}", field=name)
         if not isinstance(self.dof_limit_margin_deg, (int, float)) or not (
                 np.isfinite(self.dof_limit_margin_deg) and self.dof_limit_margin_deg >= 0):
@@ -429,6 +435,7 @@ class Tracker:
         self.log: list[str] = []
         self._person_mask: np.ndarray | None = None
         self._band_cache: tuple | None = None
+        self._rendered: tuple | None = None
         kmap = default_keypoint_map(model, c.side) if keypoint_map is None else keypoint_map
         self.keypoints = (KeypointModality(model, camera, kmap, KeypointSettings(
             c.keypoint_sigma_rel, c.keypoint_min_sigma_px, c.keypoint_min_confidence,
@@ -439,6 +446,11 @@ class Tracker:
                            else c.dof_limit_margin_deg / 100.0 for d in model.dofs])
         self._limits = (limits[:, 0] - margin, limits[:, 1] + margin) if len(margin) else None
         req = [model.dof_index(n) for n in c.required_dofs if n in model.dof_names]
+        if c.required_dofs != TrackerConfig().required_dofs and len(req) < len(c.required_dofs):
+            unknown = [n for n in c.required_dofs if n not in model.dof_names]
+            raise InputError(f"unknown DOF {unknown[0]!r}; the model has {model.dof_names}",
+                             field="required_dofs")
+        # the default (knee flexion) on a model without it: all its DOFs are required
         self._required = np.array(req if req else range(model.n_dofs), dtype=int)
 
     # ------------------------------------------------------------------------ geometry helpers
@@ -862,7 +874,9 @@ class Tracker:
         else:
             pts = self._new_points_at(image, rendering, self._select(image, rendering,
                                                                      c.n_points), frame)
-        self.points = PointList(pts, lifetime=c.lifetime, start_frame=frame)
+        # a re-initialisation continues the point ids (one id, one surface point per sequence)
+        self.points = PointList(pts, lifetime=c.lifetime, start_frame=frame,
+                                first_id=0 if self.points is None else self.points._next_id)
         self._last_rendering = rendering
         # frame 0's measurement: its limbs and keypoints, combined with the operator's prior
         try:
@@ -902,6 +916,7 @@ class Tracker:
         """Remember this frame's person mask (None without one)."""
         mask = None if detection is None else getattr(detection, "mask", None)
         self._person_mask = mask
+        self._band_cache = None
         return mask
 
     def _informed(self, state: FrameState, why: list[str]) -> bool:
@@ -916,14 +931,13 @@ class Tracker:
             if st.max() > c.max_position_sigma_m:
                 why.append(f"its position is known to {1000 * st.max():.0f} mm only")
                 return False
-            k = self.model.n_dofs
             lim = np.array([np.radians(c.max_dof_sigma_deg) if dd.type == "rotation"
                             else c.max_dof_sigma_deg / 100.0 for dd in self.model.dofs])
             bad = [i for i in self._required if sd[6 + i] > lim[i]]
             if bad:
                 i = int(bad[0])
                 why.append(f"{self.model.dof_names[i]} is known to "
-                           f"{np.degrees(sd[6 + i]):.0f} deg only")
+                           f"{_dof_text(self.model, i, sd[6 + i])} only")
                 return False
         return True
 
@@ -939,8 +953,8 @@ class Tracker:
             bad = np.flatnonzero((state.dofs < lo) | (state.dofs > hi))
             if bad.size:
                 i = int(bad[0])
-                why.append(f"{self.model.dof_names[i]} = {np.degrees(state.dofs[i]):.1f} deg "
-                           "is outside its limits")
+                why.append(f"{self.model.dof_names[i]} = {_dof_text(self.model, i, state.dofs[i])}"
+                           " is outside its limits")
                 return False
         if pred is not None and pred.covariance is not None:
             d = 6 + self.model.n_dofs
@@ -960,11 +974,20 @@ class Tracker:
             return False
         if mask is not None:
             r = render(self.model, self.camera, state.pose, state.dofs)
-            f = self.silhouette.inside_fraction(r.mask, mask)
-            if f < c.min_mask_inside:
+            self._rendered = (state, r)  # step() reuses it when this state is kept
+            if not self.silhouette.agree(r.mask, mask):
+                f = self.silhouette.inside_fraction(r.mask, mask)
                 why.append(f"only {100 * f:.0f} % of the model on the person mask")
                 return False
         return True
+
+    def _render_state(self, state: FrameState):
+        """The rendering of a state (the one :meth:`_plausible` made of it, if any)."""
+        cached = self._rendered
+        self._rendered = None
+        if cached is not None and cached[0] is state:
+            return cached[1]
+        return render(self.model, self.camera, state.pose, state.dofs)
 
     def _anchor(self, frame: int, pred: FrameState, kp, start=None
                 ) -> tuple[gtsam.Pose3, np.ndarray]:
@@ -978,8 +1001,12 @@ class Tracker:
         k = self.model.n_dofs
         d = 6 + k
         graph = gtsam.NonlinearFactorGraph()
-        graph.push_back(pose_dofs_prior(X(frame), Q(frame), pred.pose, pred.dofs,
-                                        pred.covariance[:d, :d]))
+        try:
+            graph.push_back(_gaussian_prior_factor(
+                [X(frame)] + ([Q(frame)] if k else []), [6] + ([k] if k else []),
+                FrameState(pred.pose, pred.dofs, None, pred.covariance[:d, :d])))
+        except np.linalg.LinAlgError:  # a covariance that is not positive definite
+            return pred.pose, pred.dofs
         for f in self.keypoints.factors(kp, X(frame), Q(frame)):
             graph.push_back(f)
         if k:
@@ -1088,7 +1115,7 @@ class Tracker:
             pm, em, tracks = [], [], []
             if verdict:
                 self.log.append(f"frame {frame}: not tracked: {verdict[-1]}")
-        rendering = render(self.model, self.camera, state.pose, state.dofs)
+        rendering = self._render_state(state)
         self._last_rendering = rendering
         if chosen is not None:
             self._renew(frame, image, rendering)
@@ -1111,12 +1138,30 @@ class Tracker:
         (or agreeing keypoints) and an RMS residual under :attr:`TrackerConfig.max_rms_px`,
         else the previous filter and points are kept.
         """
-        c = self.config
         good = self._last_good_state
         if good is None:
             return None
         saved = (self.estimator, self.points, self._last_rendering, self._first_frame,
-                 self._last_good)
+                 self._last_good, self._last_good_state)
+        n_log = len(self.log)
+
+        def restore():
+            (self.estimator, self.points, self._last_rendering, self._first_frame,
+             self._last_good, self._last_good_state) = saved
+            del self.log[n_log:]  # the failed attempt's lines
+
+        try:
+            r = self._reinitialize_from(frame, image, t0, detection, kp, good, saved[4])
+        except BaseException:
+            restore()
+            raise
+        if r is None:
+            restore()
+        return r
+
+    def _reinitialize_from(self, frame, image, t0, detection, kp, good, last_good):
+        """:meth:`_reinitialize`'s attempt; None when it does not hold (the caller restores)."""
+        c = self.config
         start_pose, start_dofs = good.pose, good.dofs
         if kp:
             # the prediction (its covariance grew while the leg was not seen), rotations widened:
@@ -1134,7 +1179,6 @@ class Tracker:
                 dofs0 = np.clip(dofs0, *self._limits)
             start_pose, start_dofs = self._anchor(
                 frame, FrameState(good.pose, dofs0, None, P), kp)
-        n_log = len(self.log)
         r = self.initialize(frame, image, start_pose, start_dofs, sigma=c.reinit_sigma,
                             search_factor=c.reinit_search_factor, detection=detection)
         limbs_ok = (r.n_limbs >= c.min_observations and r.rms_px <= c.max_rms_px
@@ -1143,14 +1187,11 @@ class Tracker:
         # be only `predicted`: measured, but not knowing its depth well enough)
         if (r.status == "tracked" and limbs_ok) or r.n_keypoints:
             r.seconds = _time.perf_counter() - t0
-            self.log.append(f"frame {frame}: lost since frame {saved[4] + 1}; re-initialised on "
+            self.log.append(f"frame {frame}: lost since frame {last_good + 1}; re-initialised on "
                             f"{r.n_limbs} limbs" + (f" and {r.n_keypoints} keypoints"
                                                     if r.n_keypoints else "")
                             + " near the last good pose")
             return r
-        (self.estimator, self.points, self._last_rendering, self._first_frame,
-         self._last_good) = saved
-        del self.log[n_log:]  # the failed attempt's lines
         return None
 
     def run(self, frames: Iterable[tuple[int, np.ndarray]], cam_T_model: gtsam.Pose3,
