@@ -20,7 +20,7 @@ CAMERA = Camera(640, 480, 800.0, 780.0, 322.0, 238.0)
 CAMERA_DIST = Camera(640, 480, 800.0, 780.0, 322.0, 238.0,
                      np.array([-0.2, 0.05, 1e-3, -2e-3, 0.01]))
 
-#: Tolerances, named once (STYLE.md habit 7).
+#: Tolerances, named once (one table, as kornia does).
 TOL = {
     # biomech: kinetic / potential energy against pinocchio's on the same configuration (relative)
     "biomech_pinocchio_rel": 1e-9,

@@ -149,7 +149,7 @@ def test_residual_pixel_jacobian_matches_central_differences(leg_model, camera):
 
 def test_point_sigmas_follow_depth_over_focal(leg_model):
     """Without distortion a point's residual sigma is sigma_px · z / (f · sqrt(1 + y²)) at a
-    pose where the point lies on its planes (METHOD.md §4), and the two are uncorrelated."""
+    pose where the point lies on its planes (docs/method.md §4), and the two are uncorrelated."""
     sc, pm, em, _ = leg_problem(leg_model, CAMERA, 6, sigma_px=0.0)
     sigma = 1.5
     res = FrameResiduals(leg_model, CAMERA, pack_matches(leg_model, pm, []), sigma)

@@ -16,7 +16,7 @@ def random_pose(rng) -> gtsam.Pose3:
 
 
 def independent_fk(model, part, P, pose, q):
-    """Textbook composition of METHOD.md §2, written separately from the library's loop."""
+    """Textbook composition of docs/method.md §2, written separately from the library's loop."""
     names = model.chain(part)
     M = np.eye(4)
     for name in names:

@@ -6,7 +6,7 @@ three-dimensional motions: application to the knee. J Biomech Eng 105:136-144.
 Segment (anatomical) frames: the rest model frame carried by each part, i.e. the rotation of
 ``kin.cam_T_parts[i]``. The leg model's frame is x anterior, y to the subject's left, z up
 (proximal) for both segments at rest, so the thigh's medio-lateral axis is y and the shank's
-long axis is z (METHOD.md, docs/models.md). A left-leg model must use the same global
+long axis is z (docs/method.md, docs/models.md). A left-leg model must use the same global
 convention (x anterior, y left, z up): the signs below then mirror by ``side``.
 
 With ``R = R_prox^T R_dist`` (the distal frame in the proximal frame), the joint coordinate

@@ -310,7 +310,7 @@ class Camera:
         A zero-length segment has no plane: its normal is NaN.
 
         The plane holds the optical centre and the segment from ``pixels_a`` to ``pixels_b``;
-        the normal is ``N = v x Op / |v x Op|`` (METHOD.md §4) with ``p`` the first endpoint and
+        the normal is ``N = v x Op / |v x Op|`` (docs/method.md §4) with ``p`` the first endpoint and
         ``v = p_b - p_a``, both in normalised (undistorted, z = 1) coordinates. The signed
         distance of a camera-frame point P to the plane is ``N . P`` (metres).
 
@@ -334,7 +334,7 @@ class Camera:
         """Unit normals of the two interpretation planes of an image point.
 
         The point is replaced by the horizontal and the vertical image line through it
-        (METHOD.md §4): in normalised coordinates (x, y), the planes through the optical centre
+        (docs/method.md §4): in normalised coordinates (x, y), the planes through the optical centre
         holding the directions (1, 0, 0) and (0, 1, 0) respectively.
 
         Parameters

@@ -1,4 +1,4 @@
-"""Image features matched to the model: textured points and limbs (METHOD.md §3, paper 4).
+"""Image features matched to the model: textured points and limbs (docs/method.md §3, paper 4).
 
 Owns the point side (affine-warped reference patches, ZNCC search with sub-pixel peaks and
 rejection of weak / ambiguous / border peaks, the predicted local warp of a surface point,

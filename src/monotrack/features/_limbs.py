@@ -1,6 +1,6 @@
 """Limbs of a mesh: occluding-contour edges, their occlusion test, and merging into image segments.
 
-METHOD.md §3.2 (paper 4.2). A limb is a mesh edge shared by a front-facing and a back-facing face
+docs/method.md §3.2 (paper 4.2). A limb is a mesh edge shared by a front-facing and a back-facing face
 as seen from the optical centre. The edge -> faces adjacency of a mesh is computed once
 (:class:`EdgeAdjacency`, from trimesh's ``face_adjacency`` / ``face_adjacency_edges``) so that
 finding the limbs at a pose is one vectorised pass over the faces.

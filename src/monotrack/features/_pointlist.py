@@ -1,4 +1,4 @@
-"""Textured point selection and the sliding point list (METHOD.md §3.1, paper section 6).
+"""Textured point selection and the sliding point list (docs/method.md §3.1, paper section 6).
 
 :func:`select_texture_points` picks well-spread, well-textured pixels inside a mask (the projected
 body). :class:`PointList` keeps the tracked points and renews them so that they act as sliding

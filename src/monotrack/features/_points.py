@@ -1,6 +1,6 @@
 """Textured points: affine-warped patches, ZNCC search with sub-pixel peaks, predicted local warps.
 
-METHOD.md §3.1 (paper 4.1). The reference texture of a point is a (2n+1)² grey-level patch taken
+docs/method.md §3.1 (paper 4.1). The reference texture of a point is a (2n+1)² grey-level patch taken
 in the frame where the point was picked. In frame k the *search region* of the current image is
 warped into the reference patch's frame through the predicted local affine map (the paper rotates
 the window by the in-plane angle ``a``; the full 2x2 warp also carries scale and foreshortening),

@@ -1,6 +1,6 @@
 """Registering limbs in the image: 1D step-edge correlation, profile tracking, RANSAC line fits.
 
-METHOD.md §3.2 (paper 4.2). In the first frame each sample of a predicted limb segment is
+docs/method.md §3.2 (paper 4.2). In the first frame each sample of a predicted limb segment is
 registered along the segment's normal on an ideal step edge (dark tights on a white background).
 In frame k the perpendicular intensity profile of each sample of the previous frame's segment is
 correlated with profiles sliding along the normal of the predicted segment. Either way the kept

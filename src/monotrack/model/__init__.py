@@ -1,7 +1,7 @@
 """Articulated polyhedral models: parts as meshes, joints as rotation / translation DOFs.
 
 Owns the kinematic tree (:class:`ArticulatedModel`), forward kinematics and analytic Jacobians
-(METHOD.md §2, §4), the model file format (:func:`load_model`, :func:`save_model`) and the
+(docs/method.md §2, §4), the model file format (:func:`load_model`, :func:`save_model`) and the
 builders (a leg lofted from contour slices, articulated cylinders).
 """
 

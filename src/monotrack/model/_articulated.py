@@ -1,12 +1,12 @@
 """Articulated polyhedral model: parts, DOFs, forward kinematics and analytic Jacobians.
 
-Forward kinematics follows METHOD.md §2: a point ``P_m`` of part j (rest pose, model frame) goes
+Forward kinematics follows docs/method.md §2: a point ``P_m`` of part j (rest pose, model frame) goes
 to the camera frame as ``P_c = cam_T_model · M_1(a_1) ··· M_q(a_q) · P_m``, the DOFs taken along
 the chain from the root part to part j (root → leaf, each joint's DOFs in the order listed), each
 defined in the rest model frame: rotation ``M = T(C) · R(axis, a) · T(C)^-1``, translation
 ``M = T(a · axis)``.
 
-Jacobians (METHOD.md §4): with respect to the root pose in gtsam.Pose3 local coordinates
+Jacobians (docs/method.md §4): with respect to the root pose in gtsam.Pose3 local coordinates
 ``xi = (omega, v)`` and ``cam_T_model.retract(xi) = cam_T_model · Exp(xi)``::
 
     dP_c/domega = -R · [p_model]x,     dP_c/dv = R,

@@ -335,7 +335,7 @@ def front_faces(model: ArticulatedModel, cam_T_model: gtsam.Pose3 | ArrayLike,
                 dofs: ArrayLike | None = None) -> dict[str, np.ndarray]:
     """Faces whose outward normal points towards the optical centre (before occlusion).
 
-    An edge shared by a front face and a back face is a contour generator ("limb", METHOD.md
+    An edge shared by a front face and a back face is a contour generator ("limb", docs/method.md
     §3.2) candidate; the Z-buffer then says which of them are seen.
 
     Returns

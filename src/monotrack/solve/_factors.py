@@ -1,6 +1,6 @@
 """Interpretation-plane residuals of one frame, their noise, and the GTSAM factor holding them.
 
-Residuals (METHOD.md §4): ``d = N · P_c`` (metres), the signed distance of a camera-frame model
+Residuals (docs/method.md §4): ``d = N · P_c`` (metres), the signed distance of a camera-frame model
 point to an interpretation plane; two per observation (see :mod:`._observations`).
 
 Noise, exact to first order: the pixels are the noisy quantities (isotropic, ``sigma_px`` per

@@ -1,6 +1,6 @@
-"""Image observations matched to the model: points and edges (METHOD.md §3, §4).
+"""Image observations matched to the model: points and edges (docs/method.md §3, §4).
 
-Each observation gives two residuals (METHOD.md §4): a :class:`PointMatch` the distances of its
+Each observation gives two residuals (docs/method.md §4): a :class:`PointMatch` the distances of its
 model point to the interpretation planes of the horizontal and the vertical image line through
 its pixel; an :class:`EdgeMatch` the distances of both endpoints of its model edge to the
 interpretation plane of its image segment.

@@ -1,6 +1,6 @@
 """Constant-velocity (white-noise-acceleration) motion factor on the factor graph.
 
-METHOD.md §7. Each frame k has a root pose ``X(k)`` (gtsam.Pose3, camera <- model), the joint
+docs/method.md §7. Each frame k has a root pose ``X(k)`` (gtsam.Pose3, camera <- model), the joint
 DOFs ``Q(k)`` (a vector of length k_dofs, absent when there are no DOFs) and a velocity ``V(k)``
 (``6 + k_dofs`` rates: the root's body twist in Pose3 local coordinates, rotation first, per
 second, then the DOF rates). One factor per step links frame a to frame b (``dt`` seconds later):

@@ -1,7 +1,7 @@
 """Measurement modalities that come from a person detector: keypoints and the person mask.
 
 Each modality owns its matching, its factors, its settings and its part of the verdict on a
-frame (STYLE.md: M3T's modalities, ViSP's features): the :class:`Tracker` asks each for its
+frame (M3T's modalities, ViSP's features): the :class:`Tracker` asks each for its
 observations at the frame, puts their factors in one graph, and calls a frame ``tracked`` only
 when every modality agrees with the estimate.
 

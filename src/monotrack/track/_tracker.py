@@ -1,6 +1,6 @@
 """The tracker: points and limbs matched frame to frame, localised on the factor graph.
 
-One frame k (METHOD.md §3, §6, §7):
+One frame k (docs/method.md §3, §6, §7):
 
 1. **Predict** ``(X_k, Q_k)`` with the constant-velocity model (:class:`SequenceEstimator`).
 2. **Points**: every tracked surface point (a model point, its reference patch, the pose of the
@@ -659,7 +659,7 @@ class Tracker:
                                      self.config.min_point_distance, self.rng, exclude=exclude)
 
     def _renew(self, frame: int, image: np.ndarray, rendering) -> None:
-        """LIFO renewal of the point list at the estimate of ``frame`` (METHOD.md §3.1)."""
+        """LIFO renewal of the point list at the estimate of ``frame`` (docs/method.md §3.1)."""
         c = self.config
         kin_parts = rendering.cam_T_parts
         # textured candidates of this frame, computed once (Shi-Tomasi, strongest first)
