@@ -40,6 +40,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from _real import tracker_config  # noqa: E402
 from real_pose2sim import DEMO, JOINTS, cameras, detections, triangulate  # noqa: E402
 
 from monotrack.clips import clip_dir  # noqa: E402
@@ -49,7 +50,7 @@ from monotrack.detect import MediaPipePose, detect_video, load_detections, \
 from monotrack.init import init_from_keypoints  # noqa: E402
 from monotrack.io import InitialPose, read_pose_csv  # noqa: E402
 from monotrack.model import load_model, scale_leg  # noqa: E402
-from monotrack.track import TrackerConfig, track_video  # noqa: E402
+from monotrack.track import track_video  # noqa: E402
 
 N_FRAMES = 100
 #: case -> (kind, first fault frame, last fault frame) ; None: the clean reference
@@ -251,13 +252,7 @@ def main(argv=None) -> int:
           f"{ki.cam_T_model.translation()[2]:.2f} m, knee {np.degrees(ki.dofs[0]):.0f} deg; "
           f"problems: {ki.problems or 'none'}", flush=True)
     init = InitialPose(args.start, ki.cam_T_model, ki.dofs)
-    kw = {}
-    for item in args.set:
-        key, _, value = item.partition("=")
-        default = getattr(TrackerConfig(), key)
-        kw[key] = (tuple(json.loads(value)) if isinstance(default, tuple)
-                   else type(default)(value))
-    config = TrackerConfig(**kw).validate()
+    config = tracker_config(args.set)
 
     figs = []
     for case in cases:
@@ -325,7 +320,7 @@ def main(argv=None) -> int:
     print(f"run time {total:.0f} s")
     if args.json:
         Path(args.json).write_text(json.dumps({"command": command, "seconds": total,
-                                               "subject_lengths_m": L, "config": kw,
+                                               "subject_lengths_m": L, "config": args.set,
                                                "cases": figs, "pass": verdict},
                                               indent=2) + "\n")
     return 0

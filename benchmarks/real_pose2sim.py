@@ -29,6 +29,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _real import tracker_config, video_frames  # noqa: E402
 from monotrack.camera import adapt_to_video, load_qualisys
 from monotrack.clips import clip_dir
 from monotrack.detect import DetectionTrack, MediaPipePose, detect_video, load_detections, \
@@ -44,20 +47,6 @@ DEMO = "Pose2Sim/Demo_SinglePerson"
 OFFSET = {"cam01": 0.0, "cam02": 1.1, "cam04": 7.4}
 DECODE = {"cam01": ((0.9927, 0.9924), (0.0, 7.3)), "cam02": ((0.9927, 0.9924), (0.0, 7.3))}
 JOINTS = ("hip", "knee", "ankle")
-
-
-def video_frames(path: Path):
-    cap = cv2.VideoCapture(str(path))
-    if not cap.isOpened():
-        raise SystemExit(f"{path}: cannot open the video")
-    i = 0
-    while True:
-        ok, img = cap.read()
-        if not ok:
-            break
-        yield i, img
-        i += 1
-    cap.release()
 
 
 def detections(root: Path, cam: str, work: Path) -> DetectionTrack:
@@ -176,15 +165,8 @@ def main(argv=None) -> int:
     init = InitialPose(args.start, ki.cam_T_model, ki.dofs)
     out = work / "track_cam04"
     t0 = time.perf_counter()
-    from monotrack.track import TrackerConfig
 
-    kw = {}
-    for item in args.set:
-        key, _, value = item.partition("=")
-        default = getattr(TrackerConfig(), key)
-        kw[key] = (tuple(json.loads(value)) if isinstance(default, tuple)
-                   else type(default)(value))
-    config = TrackerConfig(**kw).validate()
+    config = tracker_config(args.set)
     summary = track_video(root / DEMO / "videos" / "cam04.mp4", model, cam04, init, out,
                           start=args.start, end=args.end, detections=tracks["cam04"],
                           config=config, working_width=args.working_width,

@@ -49,9 +49,11 @@ import sys
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _real import tracker_config, video_frames  # noqa: E402
 from monotrack.camera import Camera
 from monotrack.clips import clip_dir
 from monotrack.datasets import shipped_model_path
@@ -62,7 +64,7 @@ from monotrack.io import InitialPose, read_pose_csv
 from monotrack.model import leg_lengths, leg_lengths_from_height, load_model, save_model, \
     scale_leg
 from monotrack.render import render
-from monotrack.track import TrackerConfig, track_video
+from monotrack.track import track_video
 
 VIDEO = "Sports2D/Demo/demo.mp4"
 #: The walker on frame 55, measured by eye on the frame written with a 50 px grid (hair to feet;
@@ -70,20 +72,6 @@ VIDEO = "Sports2D/Demo/demo.mp4"
 BOX_FRAME = 55
 WALKER_BOX = (1370.0, 530.0, 1515.0, 950.0)
 JOINTS = ("hip", "knee", "ankle")
-
-
-def video_frames(path: Path):
-    cap = cv2.VideoCapture(str(path))
-    if not cap.isOpened():
-        raise SystemExit(f"{path}: cannot open the video")
-    i = 0
-    while True:
-        ok, img = cap.read()
-        if not ok:
-            break
-        yield i, img
-        i += 1
-    cap.release()
 
 
 def detections(video: Path, work: Path) -> DetectionTrack:
@@ -165,13 +153,7 @@ def main(argv=None) -> int:
           f"{np.degrees(ki.dofs[0]):.0f} deg; problems: {ki.problems or 'none'}")
     init = InitialPose(args.start, ki.cam_T_model, ki.dofs)
 
-    kw = {"side": args.side}
-    for item in args.set:
-        key, _, value = item.partition("=")
-        default = getattr(TrackerConfig(), key)
-        kw[key] = (tuple(json.loads(value)) if isinstance(default, tuple)
-                   else type(default)(value))
-    config = TrackerConfig(**kw).validate()
+    config = tracker_config(args.set, side=args.side)
     out = work / "track"
     t0 = time.perf_counter()
     summary = track_video(video, model, camera, init, out, start=args.start, end=args.end,
