@@ -136,11 +136,7 @@ def run(args) -> int:
     if clicks is not None and result.rms_px > CLICK_RMS_SIGMAS * args.click_sigma:
         problems.append(f"the clicks fit at {result.rms_px:.1f} px RMS, more than "
                         f"{CLICK_RMS_SIGMAS:g} x --click-sigma ({args.click_sigma:g} px)")
-    lims = np.asarray(model.dof_limits, float).reshape(-1, 2)
-    for i, n in enumerate(model.dof_names):
-        if np.all(np.isfinite(lims[i])) and not lims[i, 0] <= result.dofs[i] <= lims[i, 1]:
-            problems.append(f"{n} = {np.degrees(result.dofs[i]):.1f} deg is outside its "
-                            "limits")
+    problems += model.limit_violations(result.dofs)
     if np.isfinite(result.iou) and result.iou < MIN_IOU:
         print(f"monotrack: warning: the model covers its silhouette at IoU {result.iou:.2f} "
               f"only (below {MIN_IOU:g}): check the overlay", file=sys.stderr)

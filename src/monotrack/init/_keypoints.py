@@ -117,9 +117,8 @@ def init_from_keypoints(model: ArticulatedModel, camera: Camera, detection, *,
     if detection is None:
         raise InputError("no person detected on this frame", None, "detection")
     c = TrackerConfig(side=side).validate()
-    kmod = KeypointModality(model, camera, default_keypoint_map(model, side), KeypointSettings(
-        c.keypoint_sigma_rel, c.keypoint_min_sigma_px, c.keypoint_min_confidence,
-        "huber", c.keypoint_agree_sigmas, 3))
+    kmod = KeypointModality(model, camera, default_keypoint_map(model, side),
+                            KeypointSettings.from_config(c, loss="huber", min_keypoints=3))
     kp = kmod.matches(detection)
     names = {m.name for m in kp}
     if not {"hip_center", "knee_center", "ankle_center"} <= names:
@@ -198,10 +197,7 @@ def init_from_keypoints(model: ArticulatedModel, camera: Camera, detection, *,
     if not rms <= max_rms_rel * size:
         problems.append(f"the keypoints fit at {rms:.1f} px RMS (more than "
                         f"{100 * max_rms_rel:.0f} % of the person's {size:.0f} px)")
-    lims = np.asarray(model.dof_limits, float).reshape(-1, 2)
-    for i, n in enumerate(model.dof_names):
-        if np.all(np.isfinite(lims[i])) and not (lims[i, 0] <= q[i] <= lims[i, 1]):
-            problems.append(f"{n} = {np.degrees(q[i]):.1f} deg is outside its limits")
+    problems += model.limit_violations(q)
     inside = None
     mask = getattr(detection, "mask", None)
     if mask is not None:

@@ -254,6 +254,27 @@ class ArticulatedModel:
                 lim[i] = d.limits
         return lim
 
+    def widened_limits(self, margin_deg: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) limits, each shape (k,), widened by ``margin_deg`` degrees for a
+        rotation and ``margin_deg / 100`` metres for a translation (±inf where none)."""
+        lim = self.dof_limits
+        margin = np.array([np.radians(margin_deg) if d.type == "rotation" else margin_deg / 100.0
+                           for d in self.dofs])
+        return lim[:, 0] - margin, lim[:, 1] + margin
+
+    def format_dof(self, i: int, value: float) -> str:
+        """A DOF value for a person: degrees for a rotation, millimetres for a translation."""
+        if self.dofs[i].type == "rotation":
+            return f"{np.degrees(value):.1f} deg"
+        return f"{1000 * value:.1f} mm"
+
+    def limit_violations(self, dofs: ArrayLike, margin_deg: float = 0.0) -> list[str]:
+        """One message per DOF outside its limits (widened as :meth:`widened_limits`)."""
+        q = np.asarray(dofs, float).reshape(-1)
+        lo, hi = self.widened_limits(margin_deg)
+        return [f"{self.dof_names[i]} = {self.format_dof(i, q[i])} is outside its limits"
+                for i in np.flatnonzero((q < lo) | (q > hi))]
+
     def zero_dofs(self) -> np.ndarray:
         return np.zeros(len(self.dofs))
 

@@ -82,6 +82,15 @@ class KeypointSettings:
     agree_sigmas: float
     min_keypoints: int
 
+    @classmethod
+    def from_config(cls, config, **changes) -> "KeypointSettings":
+        """The keypoint fields of a :class:`TrackerConfig` (``changes`` replace some)."""
+        c = config
+        kw = dict(sigma_rel=c.keypoint_sigma_rel, min_sigma_px=c.keypoint_min_sigma_px,
+                  min_confidence=c.keypoint_min_confidence, loss=c.keypoint_loss,
+                  agree_sigmas=c.keypoint_agree_sigmas, min_keypoints=c.min_keypoints)
+        return cls(**{**kw, **changes})
+
 
 class KeypointModality:
     """Detected keypoints as robust reprojection factors on the model's landmarks.

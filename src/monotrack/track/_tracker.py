@@ -65,13 +65,6 @@ from monotrack.track._modalities import (
 __all__ = ["FrameResult", "Tracker", "TrackerConfig", "TrackedSurfacePoint"]
 
 
-def _dof_text(model: ArticulatedModel, i: int, value: float) -> str:
-    """A DOF value for a person: degrees for a rotation, millimetres for a translation."""
-    if model.dofs[i].type == "rotation":
-        return f"{np.degrees(value):.1f} deg"
-    return f"{1000 * value:.1f} mm"
-
-
 @dataclass
 class TrackerConfig:
     """Settings of :class:`Tracker` (defaults are the ones every README figure uses).
@@ -437,14 +430,10 @@ class Tracker:
         self._band_cache: tuple | None = None
         self._rendered: tuple | None = None
         kmap = default_keypoint_map(model, c.side) if keypoint_map is None else keypoint_map
-        self.keypoints = (KeypointModality(model, camera, kmap, KeypointSettings(
-            c.keypoint_sigma_rel, c.keypoint_min_sigma_px, c.keypoint_min_confidence,
-            c.keypoint_loss, c.keypoint_agree_sigmas, c.min_keypoints)) if kmap else None)
+        self.keypoints = (KeypointModality(model, camera, kmap, KeypointSettings.from_config(c))
+                          if kmap else None)
         self.silhouette = SilhouetteModality(c.mask_band_px, c.min_mask_inside)
-        limits = np.asarray(model.dof_limits, float).reshape(-1, 2)
-        margin = np.array([np.radians(c.dof_limit_margin_deg) if d.type == "rotation"
-                           else c.dof_limit_margin_deg / 100.0 for d in model.dofs])
-        self._limits = (limits[:, 0] - margin, limits[:, 1] + margin) if len(margin) else None
+        self._limits = model.widened_limits(c.dof_limit_margin_deg) if model.n_dofs else None
         req = [model.dof_index(n) for n in c.required_dofs if n in model.dof_names]
         if c.required_dofs != TrackerConfig().required_dofs and len(req) < len(c.required_dofs):
             unknown = [n for n in c.required_dofs if n not in model.dof_names]
@@ -864,7 +853,8 @@ class Tracker:
             # the limbs pulled the model off the keypoints (clutter): keypoints and prior only
             self.log.append(f"frame {frame}: limbs disagree with the keypoints; not used")
             edge_matches = []
-            pose, q = self._anchor(frame, prior, kp, start=(cam_T_model, np.asarray(dofs, float)))
+            pose, q = self._anchor(frame, prior, kp, start=(cam_T_model, np.asarray(dofs, float)),
+                                   factors=kp_factors)
         rendering = render(self.model, self.camera, pose, q)
         if pixels is not None and len(pixels):
             pts = self._new_points_at(image, rendering, np.asarray(pixels, float), frame)
@@ -937,7 +927,7 @@ class Tracker:
             if bad:
                 i = int(bad[0])
                 why.append(f"{self.model.dof_names[i]} is known to "
-                           f"{_dof_text(self.model, i, sd[6 + i])} only")
+                           f"{self.model.format_dof(i, sd[6 + i])} only")
                 return False
         return True
 
@@ -948,14 +938,10 @@ class Tracker:
         sigmas, and the rendered model on the person mask. A refusal's reason goes to ``why``.
         """
         c = self.config
-        if self._limits is not None:
-            lo, hi = self._limits
-            bad = np.flatnonzero((state.dofs < lo) | (state.dofs > hi))
-            if bad.size:
-                i = int(bad[0])
-                why.append(f"{self.model.dof_names[i]} = {_dof_text(self.model, i, state.dofs[i])}"
-                           " is outside its limits")
-                return False
+        bad = self.model.limit_violations(state.dofs, c.dof_limit_margin_deg)
+        if bad:
+            why.append(bad[0])
+            return False
         if pred is not None and pred.covariance is not None:
             d = 6 + self.model.n_dofs
             delta = np.concatenate([pred.pose.localCoordinates(state.pose),
@@ -989,7 +975,7 @@ class Tracker:
             return cached[1]
         return render(self.model, self.camera, state.pose, state.dofs)
 
-    def _anchor(self, frame: int, pred: FrameState, kp, start=None
+    def _anchor(self, frame: int, pred: FrameState, kp, start=None, factors=None
                 ) -> tuple[gtsam.Pose3, np.ndarray]:
         """The prediction corrected by the keypoints alone (the centre of this frame's searches).
 
@@ -1007,7 +993,8 @@ class Tracker:
                 FrameState(pred.pose, pred.dofs, None, pred.covariance[:d, :d])))
         except np.linalg.LinAlgError:  # a covariance that is not positive definite
             return pred.pose, pred.dofs
-        for f in self.keypoints.factors(kp, X(frame), Q(frame)):
+        for f in (self.keypoints.factors(kp, X(frame), Q(frame)) if factors is None
+                  else factors):
             graph.push_back(f)
         if k:
             for f in dof_prior_factors(self.model, Q(frame), "limits"):
@@ -1048,7 +1035,9 @@ class Tracker:
                 r = self._reinitialize(frame, image, t0, detection, kp)
                 if r is not None:
                     return r
-            a_pose, a_dofs = self._anchor(frame, pred, kp)
+        kp_factors = self.keypoints.factors(kp, X(frame), Q(frame)) if kp else []
+        if kp:
+            a_pose, a_dofs = self._anchor(frame, pred, kp, factors=kp_factors)
             centre = FrameState(a_pose, a_dofs, pred.velocity, pred.covariance)
         kin = self.model.kinematics(centre.pose, centre.dofs)
         depth = self._last_rendering.depth if self._last_rendering is not None else None
@@ -1085,7 +1074,6 @@ class Tracker:
             except InputError as exc:  # a degenerate match at the prediction
                 self.log.append(f"frame {frame}: not measured ({exc})")
                 quality_ok = False
-        kp_factors = self.keypoints.factors(kp, X(frame), Q(frame)) if kp else []
         candidates = []
         if quality_ok:
             guess = (loc.cam_T_model, loc.dofs) if loc is not None else (centre.pose,
