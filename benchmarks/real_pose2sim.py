@@ -14,8 +14,18 @@ cached: monotrack.clips). Steps, each cached in ``--work``:
 4. The issue's criteria: the fraction of frames ``tracked``; on every tracked frame the largest
    distance between the projected hip / knee / ankle and the detector's in cam04; the tracked
    3D leg moved into the world frame and projected into **cam01** (a view the tracker never saw,
-   at the frame 7.4 before), against cam01's detections of the knee and ankle (that checks
-   depth). Printed as one table; ``--json`` writes the figures.
+   at the frame ``OFFSET["cam04"]`` before), against cam01's detections of the knee and ankle
+   (that checks depth). Printed as one table; ``--json`` writes the figures.
+5. What that check can show at best, and the depth itself (docs/real_clips.md):
+   - cam04's offset **estimated** from the data (the two-view joints reprojected into cam04,
+     median error over offsets in 0.1-frame steps) beside the issue's 7.4;
+   - the **floor** of the cam01 check: cam04's detected knee and ankle put at the two-view
+     reference's depth (a perfect depth) and projected into cam01. The detector's own
+     disagreement between views (and the calibration) bounds what any cam04-only result can
+     reach; the cam01 criterion is read against it;
+   - the **depth error** of the tracked hip / knee / ankle along cam04's optical axis against
+     the two-view reference (cam01 + cam02 triangulated, the leg matched to cam04's right leg),
+     mm, on every frame with a pose.
 """
 
 from __future__ import annotations
@@ -43,8 +53,10 @@ from monotrack.datasets import shipped_model_path
 from monotrack.track import track_video
 
 DEMO = "Pose2Sim/Demo_SinglePerson"
-#: frame offsets relative to cam01 (issue 14: measured), and cam01/cam02's decode rescaling
+#: frame offsets relative to cam01 (issue 14's figures; cam04's is re-estimated at run time:
+#: :func:`estimate_offset`), and cam01/cam02's decode rescaling
 OFFSET = {"cam01": 0.0, "cam02": 1.1, "cam04": 7.4}
+ISSUE_OFFSET_CAM04 = 7.4
 DECODE = {"cam01": ((0.9927, 0.9924), (0.0, 7.3)), "cam02": ((0.9927, 0.9924), (0.0, 7.3))}
 JOINTS = ("hip", "knee", "ankle")
 
@@ -127,6 +139,82 @@ def triangulate(cams, tracks, frames01, max_px: float = 8.0) -> dict:
     return {"thigh": np.array(thigh), "shank": np.array(shank), "reproj_px": np.array(reproj)}
 
 
+_SWAP = [3, 4, 5, 0, 1, 2]      # right (hip, knee, ankle) <-> left
+_BOTH = [f"{s}_{j}" for s in ("right", "left") for j in JOINTS]
+
+
+def two_view_legs(cams, tracks, f01: float, max_px: float = 15.0):
+    """Both legs' hip / knee / ankle in the world, (6, 3), from cam01 + cam02 at cam01 frame
+    ``f01`` (cam02 interpolated), cam02's legs swapped if that reprojects better; None when a
+    view misses them or the median reprojection exceeds ``max_px``."""
+    (c1, T1), (c2, T2) = cams["cam01"], cams["cam02"]
+    k1 = keypoints_at(tracks["cam01"], _BOTH, f01)
+    k2 = keypoints_at(tracks["cam02"], _BOTH, f01 + OFFSET["cam02"])
+    if k1 is None or k2 is None:
+        return None
+    best = None
+    for k2p in (k2, k2[_SWAP]):
+        x = cv2.triangulatePoints(T1[:3], T2[:3], c1.normalized_from_pixels(k1).T,
+                                  c2.normalized_from_pixels(k2p).T)
+        Xw = (x[:3] / x[3]).T
+        e = np.median([np.linalg.norm(c.project(Xw @ T[:3, :3].T + T[:3, 3])[0] - k, axis=1)
+                       for c, T, k in ((c1, T1, k1), (c2, T2, k2p))])
+        if best is None or e < best[0]:
+            best = (e, Xw)
+    return best[1] if best[0] <= max_px else None
+
+
+def estimate_offset(cams, tracks, cam: str, frames01, offsets=np.arange(-10.0, 15.01, 0.1)):
+    """``cam``'s frame offset from cam01: the one whose keypoints lie nearest the two-view
+    legs reprojected into it (median over frames; the legs matched either way round)."""
+    c, T = cams[cam]
+    legs = {f: two_view_legs(cams, tracks, f) for f in frames01}
+    legs = {f: c.project(X @ T[:3, :3].T + T[:3, 3])[0] for f, X in legs.items() if X is not None}
+    med = []
+    for o in offsets:
+        e = []
+        for f, p in legs.items():
+            k = keypoints_at(tracks[cam], _BOTH, f + o)
+            if k is not None:
+                e.append(min(np.linalg.norm(p - k, axis=1).mean(),
+                             np.linalg.norm(p - k[_SWAP], axis=1).mean()))
+        med.append(np.median(e) if e else np.inf)
+    i = int(np.argmin(med))
+    return float(offsets[i]), float(med[i])
+
+
+def reference_in_cam04(cams, tracks, f04: int, offset: float):
+    """The two-view right leg (hip, knee, ankle) in cam04's frame at cam04 frame ``f04``, (3, 3)
+    metres: of the two triangulated legs, the one nearer cam04's detected right leg."""
+    X = two_view_legs(cams, tracks, f04 - offset)
+    d = tracks["cam04"].detection(f04)
+    if X is None or d is None:
+        return None
+    c4, T4 = cams["cam04"]
+    Xc = X @ T4[:3, :3].T + T4[:3, 3]
+    k = d.pixels[[list(d.names).index(f"right_{j}") for j in JOINTS]]
+    p = c4.project(Xc)[0]
+    if np.linalg.norm(p[3:] - k, axis=1).mean() < np.linalg.norm(p[:3] - k, axis=1).mean():
+        return Xc[3:]
+    return Xc[:3]
+
+
+def cam01_error(cams, tracks, P_cam04: np.ndarray, f04: float, offset: float):
+    """Largest distance in cam01 between a cam04-frame knee and ankle ``P_cam04[1:]`` and cam01's
+    detected knee and ankle (the nearer of its two legs: MediaPipe labels them inconsistently
+    between views), pixels; None when cam01 misses them."""
+    (c1, T1), (c4, T4) = cams["cam01"], cams["cam04"]
+    w_T_c4 = np.linalg.inv(T4)
+    Pw = P_cam04 @ w_T_c4[:3, :3].T + w_T_c4[:3, 3]
+    p01 = c1.project(Pw[1:] @ T1[:3, :3].T + T1[:3, 3])[0]
+    e = []
+    for side in ("right", "left"):
+        k01 = keypoints_at(tracks["cam01"], [f"{side}_knee", f"{side}_ankle"], f04 - offset)
+        if k01 is not None:
+            e.append(float(np.max(np.linalg.norm(p01 - k01, axis=1))))
+    return min(e) if e else None
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--work", default="/tmp/monotrack_pose2sim")
@@ -178,32 +266,38 @@ def main(argv=None) -> int:
     status = np.asarray(poses.extra["status"])
     lm = [model.landmarks[f"{j}_center"] for j in JOINTS]
     err04, err01 = [], []
-    world_T_cam04 = np.linalg.inv(T04)
-    cam01, T01 = cams["cam01"]
+    # the issue's cam04 offset (7.4) reprojects the two-view legs 35 px from cam04's keypoints,
+    # the estimated one ~23 px: the estimate is used (docs/real_clips.md)
+    est_offset, est_px = estimate_offset(cams, tracks, "cam04", range(10, 90))
+    OFFSET["cam04"] = est_offset
+    dz, floor = [], []
     for i, f in enumerate(poses.frame):
-        if status[i] != "tracked":
+        ref = reference_in_cam04(cams, tracks, int(f), OFFSET["cam04"])
+        d = tracks["cam04"].detection(int(f))
+        if ref is not None and d is not None:   # a perfect depth: the floor of the cam01 check
+            k = d.pixels[[list(d.names).index(f"right_{j}") for j in JOINTS]]
+            rays = np.c_[cam04.normalized_from_pixels(k), np.ones(3)]
+            e = cam01_error(cams, tracks, rays * ref[:, 2:3], float(f), OFFSET["cam04"])
+            if e is not None:
+                floor.append(e)
+        if not np.all(np.isfinite(poses.dofs[i])) or not np.isfinite(poses.tvec[i]).all():
             continue
         P = np.array([model.transform_points(m.part, m.point[None], poses.pose(i),
                                              poses.dofs[i])[0] for m in lm])
-        d = tracks["cam04"].detection(int(f))
+        if ref is not None:
+            dz.append(1000.0 * (P[:, 2] - ref[:, 2]))
+        if status[i] != "tracked":
+            continue
         if d is not None:
             idx = [list(d.names).index(f"right_{j}") for j in JOINTS]
             err04.append(float(np.max(np.linalg.norm(cam04.project(P)[0] - d.pixels[idx],
                                                      axis=1))))
-        Pw = P @ world_T_cam04[:3, :3].T + world_T_cam04[:3, 3]
-        # MediaPipe labels the legs left / right inconsistently between views: the nearer of
-        # cam01's two legs is the right one
-        p01 = cam01.project(Pw[1:] @ T01[:3, :3].T + T01[:3, 3])[0]
-        e = []
-        for side in ("right", "left"):
-            k01 = keypoints_at(tracks["cam01"], [f"{side}_knee", f"{side}_ankle"],
-                               float(f) - OFFSET["cam04"])
-            if k01 is not None:
-                e.append(float(np.max(np.linalg.norm(p01 - k01, axis=1))))
-        if e:
-            err01.append(min(e))
+        e = cam01_error(cams, tracks, P, float(f), OFFSET["cam04"])
+        if e is not None:
+            err01.append(e)
     n = len(status)
-    err04, err01 = np.array(err04), np.array(err01)
+    err04, err01, floor = np.array(err04), np.array(err01), np.array(floor)
+    dz = np.array(dz).reshape(-1, 3)
     fig = {
         "frames": int(n), "tracked": int(np.sum(status == "tracked")),
         "tracked_fraction": float(np.mean(status == "tracked")),
@@ -213,13 +307,28 @@ def main(argv=None) -> int:
         "cam01_within_25px": float(np.mean(err01 <= 25)) if err01.size else 0.0,
         "cam01_frames": int(err01.size),
         "cam01_px": [round(float(v), 1) for v in err01],
+        "cam01_floor_median_px": float(np.median(floor)) if floor.size else None,
+        "cam01_floor_within_25px": float(np.mean(floor <= 25)) if floor.size else 0.0,
+        "cam04_offset_issue": ISSUE_OFFSET_CAM04, "cam04_offset_estimated": est_offset,
+        "cam04_offset_estimated_median_px": est_px,
+        "depth_error_frames": int(len(dz)),
+        "depth_error_median_abs_mm": {j: float(np.median(np.abs(dz[:, i]))) if len(dz) else None
+                                      for i, j in enumerate(JOINTS)},
+        "depth_error_median_mm": {j: float(np.median(dz[:, i])) if len(dz) else None
+                                  for i, j in enumerate(JOINTS)},
         "track_frames_per_second": summary["frames_per_second"], "seconds": seconds,
         "subject_lengths_m": L,
     }
     print(json.dumps(fig, indent=2))
     print(f"criteria: tracked >= 95 %: {fig['tracked_fraction'] >= 0.95}; every tracked frame "
           f"within 15 px in cam04: {fig['cam04_within_15px'] == 1.0}; cam01 within 25 px on "
-          f">= 90 % of frames: {fig['cam01_within_25px'] * fig['tracked_fraction'] >= 0.9}")
+          f">= 90 % of frames: {fig['cam01_within_25px'] * fig['tracked_fraction'] >= 0.9} "
+          f"(floor with a perfect depth: {100 * fig['cam01_floor_within_25px']:.0f} % of frames "
+          f"within 25 px, median {fig['cam01_floor_median_px']:.0f} px); depth error (tracked - "
+          "two-view reference, median mm) hip / knee / ankle: "
+          + " / ".join(f"{v:+.0f}" for v in fig["depth_error_median_mm"].values())
+          + f"; cam04 offset estimated and used {est_offset:+.1f} frames ({est_px:.0f} px; the "
+          f"issue's {ISSUE_OFFSET_CAM04:+.1f})")
     if args.json:
         Path(args.json).write_text(json.dumps(fig, indent=2) + "\n")
     return 0

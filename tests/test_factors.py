@@ -290,3 +290,51 @@ def test_from_matches_validates_and_equals_the_packed_form(leg_model):
     np.testing.assert_array_equal(a.residuals(T, sc.dofs), b.residuals(T, sc.dofs))
     with pytest.raises(InputError, match="sigma_px"):
         FrameResiduals.from_matches(leg_model, CAMERA, pm, em, -1.0)
+
+
+def test_an_edge_with_its_own_sigma_is_whitened_by_it(leg_model):
+    """Each observation carries its noise: an edge's ``sigma_px`` (a limb on a coarse person
+    mask) whitens it as the solver's sigma would, an independent twin being the weights
+    ``(sigma / sigma_e)²``; its residual covariance scales by ``sigma_e²``; the Jacobian stays
+    the central differences' (distorted camera)."""
+    from dataclasses import replace
+
+    sc, pm, em, rng = leg_problem(leg_model, CAMERA_DIST, 12)
+    sig = np.where(np.arange(len(em)) % 2 == 0, 3.0, np.nan)
+    em_s = [replace(m, sigma_px=None if np.isnan(s) else float(s)) for m, s in zip(em, sig)]
+    own = FrameResiduals.from_matches(leg_model, CAMERA_DIST, pm, em_s, 0.7)
+    w = np.r_[np.ones(len(pm)), np.where(np.isnan(sig), 1.0, (0.7 / 3.0) ** 2)]
+    twin = FrameResiduals.from_matches(leg_model, CAMERA_DIST, pm, em, 0.7, weights=w)
+    pose, q = perturb(sc.cam_T_model, sc.dofs, rng)
+    own.linearize_noise(pose, q)
+    twin.linearize_noise(pose, q)
+    e1, H1 = own.whitened_jacobian(pose.matrix(), q)
+    e2, H2 = twin.whitened_jacobian(pose.matrix(), q)
+    np.testing.assert_allclose(e1, e2, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(H1, H2, rtol=1e-10, atol=1e-12)
+    assert_rel(H1, numeric_jacobian(own.whitened, pose, q), TOL["solve_jacobian_rel"])
+    W1 = own.residual_covariances(pose, q)
+    W0 = FrameResiduals.from_matches(leg_model, CAMERA_DIST, pm, em, 0.7).residual_covariances(
+        pose, q)
+    scale = np.r_[np.ones(len(pm)), np.where(np.isnan(sig), 1.0, (3.0 / 0.7) ** 2)]
+    np.testing.assert_allclose(W1, scale[:, None, None] * W0, rtol=1e-12)
+    # the GTSAM factor takes it too
+    f_own = frame_factors(leg_model, CAMERA_DIST, pm, em_s, X, Q, 0.7, cam_T_model=pose,
+                          dofs=q)[0]
+    f_twin = frame_factors(leg_model, CAMERA_DIST, pm, em, X, Q, 0.7, w, cam_T_model=pose,
+                           dofs=q)[0]
+    v = gtsam.Values()
+    v.insert(X, pose)
+    v.insert(Q, q)
+    assert f_own.error(v) == pytest.approx(f_twin.error(v), rel=1e-10)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), "two"])
+def test_a_bad_edge_sigma_names_the_edge(leg_model, bad):
+    from dataclasses import replace
+
+    sc, pm, em, _ = leg_problem(leg_model, CAMERA, 13)
+    em = list(em)
+    em[2] = replace(em[2], sigma_px=bad)
+    with pytest.raises(InputError, match=r"edge_matches\[2\]\.sigma_px"):
+        pack_matches(leg_model, pm, em)

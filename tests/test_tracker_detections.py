@@ -10,6 +10,7 @@ import pytest
 
 from monotrack import load_camera, load_model
 from monotrack.detect import MEDIAPIPE_POSE_NAMES, PersonDetection
+from monotrack.errors import InputError
 from monotrack.init import init_from_keypoints
 from monotrack.io import read_init, read_pose_csv
 from monotrack.render import render
@@ -336,3 +337,57 @@ def test_smoothing_over_lost_nan_rows(clip, tmp_path, mode):
     assert np.all(np.isfinite(sm.dofs[ok]))
     flex = np.degrees(sm.dofs[ok, 0] - truth.dofs[ok, 0])
     assert np.sqrt(np.mean(flex[:10] ** 2)) < 1.0
+
+
+def _line_distances_px(model, camera, pose, dofs, edges):
+    """Distance of each matched segment's two pixels from the projected model edge, pixels."""
+    out = []
+    for m in edges:
+        P = model.transform_points(m.part, np.array([m.end_model_a, m.end_model_b]), pose, dofs)
+        a, b = camera.project(P)[0]
+        n = np.array([-(b - a)[1], (b - a)[0]]) / np.linalg.norm(b - a)
+        out += [abs(float(n @ (m.pixel_a - a))), abs(float(n @ (m.pixel_b - a)))]
+    return np.array(out)
+
+
+def test_limbs_on_the_person_mask_where_the_image_shows_none(clip):
+    """Skin on a skin-coloured background has no step; the person mask has one. On a flat
+    image the image limbs find nothing, the mask's limbs are found where the model's outline
+    is, and carry the mask's sigma; on the textured frame the image's limbs come first."""
+    d, model, camera, truth, frames = clip
+    k = 12
+    pose, dofs = truth.pose(k), truth.dofs[k]
+    mask = render(model, camera, pose, dofs).mask.astype(np.float32)
+    flat = np.full_like(frames[k], 128)
+    tr = Tracker(model, camera, 60.0, TrackerConfig(limb_source="image"))
+    assert tr.limb_matches(flat, pose, dofs, mask=mask) == []
+    tr = Tracker(model, camera, 60.0, TrackerConfig(limb_source="auto", mask_sigma_px=2.5))
+    on_mask = tr.limb_matches(flat, pose, dofs, mask=mask)
+    assert len(on_mask) >= 6
+    assert all(m.sigma_px == 2.5 for m in on_mask)
+    assert np.median(_line_distances_px(model, camera, pose, dofs, on_mask)) < 1.0
+    both = tr.limb_matches(frames[k], pose, dofs, mask=mask)
+    assert sum(m.sigma_px is None for m in both) > len(both) / 2
+    with pytest.raises(InputError, match="mask"):
+        tr.limb_matches(flat, pose, dofs, mask=mask[:-1])
+
+
+def test_limb_sigmas_survive_the_matches_file(clip, tmp_path):
+    from dataclasses import replace
+
+    from monotrack.track._run import load_frame_matches, save_matches
+
+    d, model, camera, truth, frames = clip
+    tr = Tracker(model, camera, 60.0)
+    em = tr.limb_matches(frames[3], truth.pose(3), truth.dofs[3])
+    em = [replace(m, sigma_px=2.0) if i % 2 else m for i, m in enumerate(em)]
+    save_matches(tmp_path / "m.npz", model, [], em)
+    _, back, _ = load_frame_matches(tmp_path / "m.npz", model)
+    assert [m.sigma_px for m in back] == [m.sigma_px for m in em]
+    with np.load(tmp_path / "m.npz") as z:
+        bad = dict(z)
+    bad["edge_sigma"] = -bad["edge_sigma"]
+    np.savez(tmp_path / "bad.npz", **bad)
+    with pytest.raises(InputError, match="edge_sigma") as e:
+        load_frame_matches(tmp_path / "bad.npz", model)
+    assert "bad.npz" in str(e.value)

@@ -108,7 +108,8 @@ class FrameResiduals:
         From :func:`monotrack.solve._observations.pack_matches`; or build with
         :meth:`from_matches` from PointMatch / EdgeMatch lists.
     sigma_px : float
-        Standard deviation of each pixel coordinate, pixels.
+        Standard deviation of each pixel coordinate, pixels (an edge with its own
+        ``EdgeMatch.sigma_px`` uses that instead).
     weights : array-like, shape (n_observations,), optional
         Non-negative per-observation weights (IRLS); ones by default.
     """
@@ -205,7 +206,9 @@ class FrameResiduals:
         rpm[:n_p] = matches.points_model[:, None, :]
         rpm[n_p:] = matches.edges_model
         self._npj_rows = npj.reshape(n_rows, 3, 4)
-        self._npj_sigma = self.sigma_px * self._npj_rows
+        #: pixel sigma of each observation (points first), pixels
+        self.obs_sigmas = matches.observation_sigmas(self.sigma_px)
+        self._npj_sigma = np.repeat(self.obs_sigmas, 2)[:, None, None] * self._npj_rows
         # Every output is linear in the 3x4 camera-frame transform M_p of each observed part:
         # a row's residual is d = N · (M_p x) = F_row · vec(M_p), F_row[(i, j)] = x_i N_j with x
         # the homogeneous rest point; its derivative along a camera-frame twist (w, u) is
@@ -298,7 +301,7 @@ class FrameResiduals:
         """
         Prow = self._rows_cam(as_matrix(cam_T_model), self.model._check_dofs(dofs))[0]
         A = self.residual_pixel_jacobians(Prow)
-        return self.sigma_px ** 2 * A @ np.swapaxes(A, 1, 2)
+        return (self.obs_sigmas ** 2)[:, None, None] * (A @ np.swapaxes(A, 1, 2))
 
     def residual_pixel_jacobians(self, rows_cam: np.ndarray) -> np.ndarray:
         """``d(residuals_o)/d(pixels_o)``, shape (n_obs, 2, 4), metres per pixel.

@@ -53,6 +53,10 @@ class EdgeMatch:
         The model edge's endpoints, rest model frame, metres.
     pixel_a, pixel_b : ndarray, shape (2,)
         Two distinct points of the image segment (u, v), pixels.
+    sigma_px : float or None
+        Standard deviation of this segment's pixel coordinates, pixels; None (the default):
+        the solver's ``sigma_px``. A limb registered on a coarse person mask is less precise
+        than one registered on an image step: each observation carries its own noise.
     """
 
     part: str
@@ -60,6 +64,7 @@ class EdgeMatch:
     end_model_b: np.ndarray
     pixel_a: np.ndarray
     pixel_b: np.ndarray
+    sigma_px: float | None = None
 
 
 @dataclass
@@ -75,6 +80,8 @@ class PackedMatches:
     edges_model : ndarray, shape (n_e, 2, 3)
     edge_pixels : ndarray, shape (n_e, 2, 2)
         ``[:, 0]`` pixel_a, ``[:, 1]`` pixel_b.
+    edge_sigmas : ndarray, shape (n_e,), or None
+        Each edge's own pixel sigma, NaN where the solver's applies (None: all NaN).
     """
 
     point_parts: np.ndarray
@@ -83,6 +90,15 @@ class PackedMatches:
     edge_parts: np.ndarray
     edges_model: np.ndarray
     edge_pixels: np.ndarray
+    edge_sigmas: np.ndarray | None = None
+
+    def observation_sigmas(self, sigma_px: float) -> np.ndarray:
+        """The pixel sigma of every observation (points first), shape (n_obs,)."""
+        out = np.full(self.n_observations, float(sigma_px))
+        if self.edge_sigmas is not None and self.n_edges:
+            es = self.edge_sigmas
+            out[self.n_points:] = np.where(np.isnan(es), sigma_px, es)
+        return out
 
     @property
     def n_points(self) -> int:
@@ -145,6 +161,27 @@ def _edge_pixels(m):
     return (m.pixel_a, m.pixel_b)
 
 
+def _edge_sigmas(edges: list) -> np.ndarray | None:
+    """Each edge's own sigma (NaN: the solver's), None when no edge has one; raises naming
+    the first bad one."""
+    if not any(getattr(m, "sigma_px", None) is not None for m in edges):
+        return None
+    out = np.full(len(edges), np.nan)
+    for i, m in enumerate(edges):
+        v = m.sigma_px
+        if v is None:
+            continue
+        try:
+            v = float(v)
+        except (TypeError, ValueError):
+            v = float("nan")
+        if not (math.isfinite(v) and v > 0):
+            raise InputError(f"expected a positive number of pixels or None, got {m.sigma_px!r}",
+                             None, f"edge_matches[{i}].sigma_px")
+        out[i] = v
+    return out
+
+
 def pack_matches(model: ArticulatedModel, point_matches: Sequence[PointMatch],
                  edge_matches: Sequence[EdgeMatch]) -> PackedMatches:
     """Validate observations and stack them into arrays.
@@ -177,7 +214,7 @@ def pack_matches(model: ArticulatedModel, point_matches: Sequence[PointMatch],
             fast = False
     if not fast:
         return _pack_slow(model, pts, edges)
-    return PackedMatches(point_parts, pm, px, edge_parts, E, EP)
+    return PackedMatches(point_parts, pm, px, edge_parts, E, EP, _edge_sigmas(edges))
 
 
 def _pack_slow(model: ArticulatedModel, pts: list, edges: list) -> PackedMatches:
@@ -209,4 +246,4 @@ def _pack_slow(model: ArticulatedModel, pts: list, edges: list) -> PackedMatches
             raise InputError("pixel_a and pixel_b coincide: an image segment needs two distinct "
                              "points", None, where)
     return PackedMatches(point_parts, points_model, point_pixels, edge_parts, edges_model,
-                         edge_pixels)
+                         edge_pixels, _edge_sigmas(edges))

@@ -68,6 +68,9 @@ def save_matches(path: Path, model: ArticulatedModel, points: list[PointMatch],
                  keypoints: list | None = None) -> None:
     """One frame's matches as an ``.npz`` (part indices, model points, pixels).
 
+    Limbs with their own sigma (registered on a person mask: ``EdgeMatch.sigma_px``) add
+    ``edge_sigma`` (pixels, NaN where the run's ``sigma_px`` applies).
+
     With ``point_tracks`` (one ``(id, born, normal_model)`` per point match, as in
     :attr:`FrameResult.point_tracks`) also ``point_id``, ``point_born`` and ``point_normal``: which
     texture point each match is, the frame it was taken in and its surface normal (for the
@@ -76,6 +79,9 @@ def save_matches(path: Path, model: ArticulatedModel, points: list[PointMatch],
     ``keypoint_sigma`` (pixels).
     """
     extra = {}
+    if any(m.sigma_px is not None for m in edges):
+        extra["edge_sigma"] = np.array([np.nan if m.sigma_px is None else m.sigma_px
+                                        for m in edges], float)
     if keypoints:
         extra.update(keypoint_name=np.array([m.name for m in keypoints], dtype=str),
                      keypoint_part=np.array([model.part_index(m.part) for m in keypoints],
@@ -134,8 +140,14 @@ def load_frame_matches(path: Path, model: ArticulatedModel
         names = model.part_names
         pts = [PointMatch(names[p], m, px) for p, m, px in
                zip(d["point_part"], d["point_model"], d["point_pixel"])]
-        edges = [EdgeMatch(names[p], m[0], m[1], px[0], px[1]) for p, m, px in
-                 zip(d["edge_part"], d["edge_model"], d["edge_pixel"])]
+        es = (d["edge_sigma"] if "edge_sigma" in d.files
+              else np.full(len(d["edge_part"]), np.nan))
+        if np.shape(es) != (len(d["edge_part"]),) or np.any(np.asarray(es) <= 0):
+            raise InputError(f"expected one positive sigma (or NaN) per limb, got {es!r}",
+                             path, "edge_sigma")
+        edges = [EdgeMatch(names[p], m[0], m[1], px[0], px[1],
+                           None if not np.isfinite(s) else float(s)) for p, m, px, s in
+                 zip(d["edge_part"], d["edge_model"], d["edge_pixel"], es)]
         tracks = None
         if "point_id" in d:
             tracks = (np.asarray(d["point_id"], np.int64), np.asarray(d["point_born"], np.int64),

@@ -178,6 +178,19 @@ class TrackerConfig:
         paper's setting), ``any``, or ``auto`` (``any`` when a person mask is given).
     mask_band_px : float
         With a person mask, limb edges count only within this distance of its boundary, pixels.
+    limb_source : {"auto", "image", "mask"}
+        Where the limbs are registered: on the image's steps (the paper), on the person mask's
+        boundary (a learned segmentation sees skin on skin-coloured clutter, where the image
+        has no step; its boundary is a clean step at the mask's resolution), or ``auto``:
+        on the image, and on the mask for the limbs the image does not show (with a mask).
+        The limbs give the depth: their width in the image against the model's girth, so the
+        mask's limbs help only where the mask's outline is the modelled leg's (tights); with
+        shorts or a leg merged with the body they pull the model too near. Default ``image``:
+        ``auto`` and ``mask`` measured worse on both real clips (docs/tracker.md, "Real
+        video").
+    mask_sigma_px : float
+        Standard deviation of a limb registered on the person mask, pixels (the mask's
+        boundary is coarser than an image step: MediaPipe's is computed at 256 x 256).
     min_mask_inside : float
         With a person mask, a frame is ``tracked`` only if this fraction of the rendered model
         lies on the mask.
@@ -242,6 +255,8 @@ class TrackerConfig:
     min_keypoints: int = 2
     limb_polarity: str = "auto"
     mask_band_px: float = 12.0
+    limb_source: str = "image"
+    mask_sigma_px: float = 2.0
     min_mask_inside: float = 0.7
     dof_limit_margin_deg: float = 5.0
     max_innovation: float = 12.0
@@ -259,7 +274,7 @@ class TrackerConfig:
                 raise InputError(f"expected a positive integer, got {v!r}", field=name)
         for name in ("min_point_distance", "renew_radius", "limb_segment_px", "limb_search_half",
                      "sigma_px", "reinit_search_factor", "keypoint_sigma_rel",
-                     "keypoint_min_sigma_px", "keypoint_agree_sigmas", "mask_band_px",
+                     "keypoint_min_sigma_px", "keypoint_agree_sigmas", "mask_band_px", "mask_sigma_px",
                      "max_innovation", "max_position_sigma_m", "max_dof_sigma_deg"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
@@ -282,7 +297,8 @@ class TrackerConfig:
                              field="required_dofs")
         for name, allowed in (("side", ("right", "left")),
                               ("keypoint_loss", ("huber", "cauchy", "tukey")),
-                              ("limb_polarity", ("auto", "dark-body", "any"))):
+                              ("limb_polarity", ("auto", "dark-body", "any")),
+                              ("limb_source", ("auto", "image", "mask"))):
             if getattr(self, name) not in allowed:
                 raise InputError(f"expected one of {', '.join(allowed)}, got "
                                  f"{getattr(self, name)!r}", field=name)
@@ -428,6 +444,7 @@ class Tracker:
         self.log: list[str] = []
         self._person_mask: np.ndarray | None = None
         self._band_cache: tuple | None = None
+        self._mask_image_cache: tuple | None = None
         self._rendered: tuple | None = None
         kmap = default_keypoint_map(model, c.side) if keypoint_map is None else keypoint_map
         self.keypoints = (KeypointModality(model, camera, kmap, KeypointSettings.from_config(c))
@@ -447,7 +464,8 @@ class Tracker:
                       widen: float = 1.0, mask: np.ndarray | None = None
                       ) -> tuple[list[EdgeMatch], int]:
         """Limb segments at ``kin`` registered on the image's steps (all at once); with a person
-        ``mask``, edges of either polarity (``limb_polarity``) near its boundary only."""
+        ``mask``, edges of either polarity (``limb_polarity``) near its boundary only, or on the
+        mask itself (``limb_source``): those carry ``mask_sigma_px`` (EdgeMatch.sigma_px)."""
         c = self.config
         H, W = image.shape
         segs_all, owner, ends, offsets = [], [], [], []
@@ -482,19 +500,36 @@ class Tracker:
         polarity = c.limb_polarity
         if polarity == "auto":
             polarity = "dark-body" if mask is None else "any"
-        m = register_limbs(image, np.concatenate(segs_all), self.rng, n_samples=c.limb_samples,
-                           search_half=widen * c.limb_search_half,
-                           dark_side=1 if polarity == "dark-body" else 0,
-                           outline_offsets=np.concatenate(offsets) if offsets else None,
-                           edge_mask=None if mask is None else self._band(mask))
+        segs = np.concatenate(segs_all)
+        offs = np.concatenate(offsets) if offsets else None
+        kw = dict(n_samples=c.limb_samples, search_half=widen * c.limb_search_half)
+        source = c.limb_source if mask is not None else "image"
+        if source != "mask":
+            m = register_limbs(image, segs, self.rng, dark_side=1 if polarity == "dark-body"
+                               else 0, outline_offsets=offs,
+                               edge_mask=None if mask is None else self._band(mask), **kw)
+            ok, ends_px = m.ok.copy(), m.segments.copy()
+        else:
+            ok, ends_px = np.zeros(len(segs), bool), np.zeros((len(segs), 2, 2))
+        sigmas = np.full(len(segs), float(c.sigma_px))
+        if source != "image" and not ok.all():
+            # the person is the bright side of the mask image: a "light body"
+            todo = np.flatnonzero(~ok)
+            mm = register_limbs(self._mask_image(mask), segs[todo], self.rng, dark_side=-1,
+                                outline_offsets=None if offs is None else offs[todo], **kw)
+            ok[todo] = mm.ok
+            ends_px[todo] = mm.segments
+            sigmas[todo] = c.mask_sigma_px
         out = [EdgeMatch(self.model.part_names[i], self._vertices[i][a], self._vertices[i][b],
-                         m.segments[s, 0], m.segments[s, 1])
-               for s, (i, (a, b)) in enumerate(zip(owner, ends)) if m.ok[s]]
+                         ends_px[s, 0], ends_px[s, 1],
+                         None if sigmas[s] == c.sigma_px else float(sigmas[s]))
+               for s, (i, (a, b)) in enumerate(zip(owner, ends)) if ok[s]]
         return out, len(owner)
 
     def limb_matches(self, image: np.ndarray, cam_T_model, dofs,
-                     search_half: float | None = None) -> list[EdgeMatch]:
-        """Limbs of the model at a pose, registered on the image's dark/white steps.
+                     search_half: float | None = None,
+                     mask: np.ndarray | None = None) -> list[EdgeMatch]:
+        """Limbs of the model at a pose, registered on the image's steps (and the person mask).
 
         Parameters
         ----------
@@ -503,17 +538,23 @@ class Tracker:
         dofs : array-like, shape (k,)
         search_half : float, optional
             Search either side of each predicted limb, pixels (default the config's).
+        mask : ndarray, shape (H, W), float in [0, 1], optional
+            A person mask (:attr:`monotrack.detect.PersonDetection.mask`): limbs as the
+            config's ``limb_polarity`` / ``limb_source`` say.
 
         Returns
         -------
         list of EdgeMatch
             One per merged limb segment whose registration succeeded (hidden limbs removed
-            with a Z-buffer at that pose).
+            with a Z-buffer at that pose); those registered on the mask carry its sigma.
         """
         kin = self.model.kinematics(cam_T_model, dofs)
         depth = render(self.model, self.camera, cam_T_model, dofs, kinematics=kin).depth
         widen = 1.0 if search_half is None else search_half / self.config.limb_search_half
-        return self._limb_matches(image, kin, depth, widen)[0]
+        if mask is not None and np.shape(mask) != np.shape(image)[:2]:
+            raise InputError(f"expected a mask of the image's shape {np.shape(image)[:2]}, got "
+                             f"{np.shape(mask)}", field="mask")
+        return self._limb_matches(image, kin, depth, widen, mask)[0]
 
     def _project_points(self, kin, pts: list[TrackedSurfacePoint]):
         part = np.array([p.part for p in pts], dtype=int)
@@ -632,6 +673,18 @@ class Tracker:
         if self._band_cache is None or self._band_cache[0] is not mask:
             self._band_cache = (mask, self.silhouette.boundary_band(mask))
         return self._band_cache[1]
+
+    def _mask_image(self, mask: np.ndarray) -> np.ndarray:
+        """The person mask as a grey image (0 background, 255 person; computed once per mask)."""
+        if self._mask_image_cache is None or self._mask_image_cache[0] is not mask:
+            img = np.clip(np.asarray(mask, np.float32) * 255.0 + 0.5, 0, 255).astype(np.uint8)
+            self._mask_image_cache = (mask, img)
+        return self._mask_image_cache[1]
+
+    def _edge_sigmas(self, edge_matches) -> np.ndarray:
+        """Each limb match's pixel sigma (its own, else the config's), shape (n,)."""
+        c = self.config.sigma_px
+        return np.array([c if m.sigma_px is None else m.sigma_px for m in edge_matches], float)
 
     def _texture_mask(self, rendering) -> np.ndarray:
         m = rendering.mask.astype(np.uint8)
@@ -827,7 +880,8 @@ class Tracker:
                 break
             try:
                 limb_factors = frame_factors(self.model, self.camera, (), found, X(frame),
-                                             Q(frame), c.sigma_px, cam_T_model=pose, dofs=q)
+                                             Q(frame), c.sigma_px,
+                                             cam_T_model=pose, dofs=q)
             except InputError:  # a degenerate limb at this pose: keep the last registration
                 break
             edge_matches = found
@@ -871,7 +925,8 @@ class Tracker:
         # frame 0's measurement: its limbs and keypoints, combined with the operator's prior
         try:
             factors = frame_factors(self.model, self.camera, (), edge_matches, X(frame),
-                                    Q(frame), c.sigma_px, cam_T_model=pose, dofs=q)
+                                    Q(frame), c.sigma_px,
+                                    cam_T_model=pose, dofs=q)
         except InputError:
             factors, edge_matches = [], []
         measured = len(edge_matches) >= c.min_observations or bool(kp)
@@ -1047,6 +1102,7 @@ class Tracker:
             image, kin, c.start_search_half if early else c.search_half)
         em, n_limb_tried = self._limb_matches(image, kin, depth, 2.0 if early else 1.0, mask)
         n_found = len(pm) + len(em)
+        edge_sigmas = self._edge_sigmas(em)   # of every limb found (the gate keeps inliers)
         pm, em, loc, kept = self._gate(pm, em, centre)
         tracks = [tracks[i] for i in kept]
         n_obs = len(pm) + len(em)
@@ -1059,7 +1115,8 @@ class Tracker:
             npt = len(loc.point_residuals_m)
             keep = loc.weights >= c.inlier_weight
             r2 = np.concatenate([np.sum(loc.point_residuals_px ** 2, axis=1)[keep[:npt]],
-                                 np.sum(loc.edge_residuals_px ** 2, axis=1)[keep[npt:]] / 2])
+                                 np.sum(loc.edge_residuals_px ** 2, axis=1)[keep[npt:]] / 2
+                                 * (c.sigma_px / edge_sigmas[keep[npt:]]) ** 2])
             quality_ok = bool(np.sqrt(np.mean(r2)) <= c.max_rms_px)
         if quality_ok and kp and loc is not None and not self.keypoints.agree(
                 kp, loc.cam_T_model, loc.dofs):
