@@ -35,6 +35,11 @@ def tracker_config(settings: list[str], **base) -> TrackerConfig:
         if not hasattr(defaults, key):
             raise SystemExit(f"--set: TrackerConfig has no field {key!r}")
         default = getattr(defaults, key)
-        kw[key] = (tuple(json.loads(value)) if isinstance(default, tuple)
-                   else type(default)(value))
+        if isinstance(default, bool):
+            if value.lower() not in ("true", "false", "1", "0"):
+                raise SystemExit(f"--set {key}: expected true or false, got {value!r}")
+            kw[key] = value.lower() in ("true", "1")
+        else:
+            kw[key] = (tuple(json.loads(value)) if isinstance(default, tuple)
+                       else type(default)(value))
     return TrackerConfig(**kw).validate()

@@ -135,6 +135,24 @@ def test_person_detection_validation(kwargs, field):
     assert info.value.field == field
 
 
+def test_person_detection_world():
+    names, pixels, conf = ("a", "b", "c"), [[1, 1], [2, 2], [np.nan, np.nan]], [0.5, 0.5, 0.0]
+    assert PersonDetection(names, pixels, conf).world is None  # the default
+    world = [[0.1, -0.2, 0.05], [-0.1, 0.3, -0.02], [np.nan, np.nan, np.nan]]
+    d = PersonDetection(names, pixels, conf, None, None, None, world)  # last positional field
+    assert d.world.dtype == np.float64 and d.world.shape == (3, 3)
+    assert np.array_equal(d.world, world, equal_nan=True)
+    partly = [[0.1, -0.2, np.nan], [-0.1, 0.3, -0.02], [0, 0, 0]]
+    for bad, message in [([[0, 0, 0], [0, 0, 0]], r"expected shape \(3, 3\)"),
+                         (np.zeros((3, 2)), r"expected shape \(3, 3\)"),
+                         ([[0, 0, np.inf], [0, 0, 0], [0, 0, 0]], "infinite"),
+                         (partly, r"partly NaN"),
+                         ([["x", "y", "z"]] * 3, "array of numbers")]:
+        with pytest.raises(InputError, match=message) as info:
+            PersonDetection(names, pixels, conf, world=bad)
+        assert info.value.field == "world"
+
+
 def test_fake_detector_replays_in_order():
     pixels, conf, m = fake_arrays()
     det = FakeDetector(pixels, conf, m)
@@ -213,6 +231,44 @@ def test_without_masks(tmp_path):
     assert track.masks is None and track.mask_scale == 0.0
     back = load_detections(save_detections(tmp_path / "d.npz", track))
     assert back.masks is None and back.detection(0).mask is None
+
+
+def fake_world(seed=1):
+    """World landmarks for :func:`fake_arrays`'s frames: metres around the hips' midpoint;
+    frame 2 (no person) all NaN, frame 4's keypoints 3 and 7 NaN, frame 5 without any."""
+    world = np.random.default_rng(seed).uniform(-0.9, 0.9, size=(F, J, 3))
+    world[2] = np.nan
+    world[4, [3, 7]] = np.nan
+    world[5] = np.nan
+    return world
+
+
+def test_world_round_trip(tmp_path):
+    pixels, conf, m = fake_arrays()
+    world = fake_world()
+    det = FakeDetector(pixels, conf, m, image_size=(W, H), world=world)
+    assert det.detect(5).world is None and det.detect(4).world.shape == (J, 3)
+    track = detect_video(frames_of(F), det, progress=False)
+    assert track.world.dtype == np.float64 and track.world.shape == (F, J, 3)
+    assert np.array_equal(track.world, world, equal_nan=True)
+    path = save_detections(tmp_path / "detections.npz", track)
+    with np.load(path) as z:
+        assert "world" in z.files
+    back = load_detections(path)
+    assert back.world.dtype == np.float64 and back.world.tobytes() == track.world.tobytes()
+    d = back.detection(3)
+    assert np.array_equal(d.world, world[3])
+    d4 = back.detection(4)
+    assert np.isnan(d4.world[[3, 7]]).all() and np.array_equal(d4.world[0], world[4, 0])
+    assert back.detection(2) is None  # no person
+    assert back.detection(5).world is None  # a person without world landmarks
+    # a detector without world landmarks: no array, in memory and in the file
+    plain, _ = fake_track()
+    assert plain.world is None
+    path = save_detections(tmp_path / "plain.npz", plain)
+    with np.load(path) as z:
+        assert "world" not in z.files
+    assert load_detections(path).world is None and load_detections(path).detection(0).world is None
 
 
 def _write_modified(tmp_path, **changes):
@@ -465,6 +521,29 @@ def test_mediapipe_on_cam04(cam04, tmp_path):
         assert hip[1] < knee[1] < ankle[1]  # standing: image v grows downwards
         assert d.mask_at(knee) > 0.5
         assert 0 <= d.box[0] < knee[0] < d.box[2] <= 1088
+        # world landmarks: (33, 3) metres, finite, centred between the hips, y down
+        assert d.world.shape == (33, 3) and np.isfinite(d.world).all()
+        legs = [d.index(n) for side in ("left", "right") for n in LEG_KEYPOINTS[side].values()]
+        assert np.isfinite(d.world[legs]).all()
+        hips = d.world[[d.index("left_hip"), d.index("right_hip")]]
+        assert np.linalg.norm(hips.mean(axis=0)) < 0.05
+        w_hip, w_knee = (d.world[d.index(f"right_{n}")] for n in ("hip", "knee"))
+        assert 0.2 < np.linalg.norm(w_knee - w_hip) < 0.6 and w_knee[1] > w_hip[1]
+    assert track.world.shape == (10, 33, 3) and np.isfinite(track.world).all()
+
+
+def test_mediapipe_world_z_grows_away_from_the_camera(cam04):
+    """On cam04 frames 70-90 the raised right knee is ~0.25 m farther from the camera than the
+    right hip: world z(knee) - z(hip) > 0 (measured +0.10..+0.17 m from frame 0 on)."""
+    pytest.importorskip("mediapipe")
+    from monotrack.cli.cmd_detect import colour_frames
+
+    frames, _ = colour_frames(cam04, 70, 91)
+    with MediaPipePose(segmentation=False, working_width=540) as det:
+        track = detect_video(frames, det, progress=False)
+    knee, hip = MEDIAPIPE_POSE_NAMES.index("right_knee"), MEDIAPIPE_POSE_NAMES.index("right_hip")
+    dz = track.world[:, knee, 2] - track.world[:, hip, 2]
+    assert np.isfinite(dz).all() and (dz > 0.03).all() and 0.05 < np.median(dz) < 0.3, dz
 
 
 # --- the person chosen by a box -------------------------------------------------------------
@@ -568,6 +647,21 @@ def test_box_crop_pads_black_outside_the_image():
     assert img[:9].max() == 0 and img[:, :9].max() == 0 and img[9:, 9:].min() == 255
 
 
+def test_world_kept_through_a_box_crop():
+    image = np.zeros((100, 200, 3), np.uint8)
+
+    class WorldDetector(FixedCropDetector):
+        def __call__(self, image):
+            d = super().__call__(image)
+            return PersonDetection(d.names, d.pixels, d.confidence, d.mask,
+                                   world=np.arange(12.0).reshape(4, 3) / 10)
+
+    track = detect_video([(0, image), (1, image)], WorldDetector(), progress=False,
+                         box=(50, 20, 90, 60), box_frame=1, crop_side=60)
+    assert np.isnan(track.world[0]).all()  # before the box's frame: no person
+    assert np.array_equal(track.world[1], np.arange(12.0).reshape(4, 3) / 10)  # metres as given
+
+
 def _walk(n=16, lost=(7,)):
     """A 320 x 120 video: a 20 x 60 px bright "person" walking right 8 px a frame from u = 20
     (missing on the frames ``lost``), and a still bright "other person" at u 280..299."""
@@ -661,6 +755,21 @@ def test_boxes_in_the_file_are_optional_and_validated(tmp_path):
         with pytest.raises(InputError) as info:
             load_detections(path)
         assert info.value.field == "boxes" and info.value.file == str(path)
+
+
+def test_world_in_the_file_is_validated(tmp_path):
+    good = fake_world()
+    path, _ = _write_modified(tmp_path, world=good)
+    assert np.array_equal(load_detections(path).world, good, equal_nan=True)
+    partly = good.copy()
+    partly[0, 0, 1] = np.nan
+    for bad in (good[:, :-1], good[..., :2], np.zeros((F, J, 3), np.int64), partly,
+                np.where(np.isnan(good), np.inf, good), np.full((F, J, 3), np.inf)):
+        path, _ = _write_modified(tmp_path, world=bad)
+        with pytest.raises(InputError) as info:
+            load_detections(path)
+        assert info.value.field == "world" and info.value.file == str(path), str(info.value)
+        assert str(path) in str(info.value) and "world" in str(info.value)
 
 
 def test_cli_box(tmp_path, capsys, monkeypatch):

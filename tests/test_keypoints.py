@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from conftest import CAMERA, CAMERA_DIST, TOL
+from monotrack.camera import Camera
 from monotrack.errors import InputError
 from monotrack.solve import (
     KeypointMatch,
@@ -244,3 +245,123 @@ def test_bad_loss_and_threshold(leg_model):
         keypoint_factors(leg_model, CAMERA, [m], loss="l1")
     with pytest.raises(InputError, match="threshold"):
         keypoint_factors(leg_model, CAMERA, [m], threshold=-1.0)
+
+
+# ------------------------------------------------------------------------------ segment tilts
+def _tilts(model, pose, q, sigma=0.25, shift=0.0):
+    """The exact tilts of hip->knee and knee->ankle at a pose (+ shift), computed by hand."""
+    from monotrack.solve import SegmentTilt
+
+    out = []
+    for a, b in (("hip_center", "knee_center"), ("knee_center", "ankle_center")):
+        la, lb = model.landmarks[a], model.landmarks[b]
+        A = model.transform_points(la.part, np.asarray(la.point, float)[None], pose, q)[0]
+        B = model.transform_points(lb.part, np.asarray(lb.point, float)[None], pose, q)[0]
+        d, m = B - A, (A + B) / 2
+        t = float(d @ m / (np.linalg.norm(d) * np.linalg.norm(m)))
+        out.append(SegmentTilt(a, la.part, np.asarray(la.point, float), b, lb.part,
+                               np.asarray(lb.point, float), float(np.clip(t + shift, -1, 1)),
+                               sigma))
+    return out
+
+
+@pytest.mark.parametrize("loss", [None, "huber", "cauchy", "tukey"])
+def test_tilt_jacobians_match_central_differences_on_the_manifold(leg_model, loss, rng):
+    """Residuals inside and beyond the loss thresholds (targets shifted by 0.05 and 0.9)."""
+    from monotrack.solve import segment_tilt_factors, segment_tilts
+
+    truth_pose, truth_q = leg_scenario_pose(), np.array([0.7, 0.1, -0.05])
+    tilts = _tilts(leg_model, truth_pose, truth_q, sigma=0.1)
+    np.testing.assert_allclose(segment_tilts(leg_model, tilts, truth_pose, truth_q),
+                               [t.tilt for t in tilts], atol=1e-12)
+    tilts = [type(t)(**{**t.__dict__, "tilt": float(np.clip(t.tilt + s, -1, 1))})
+             for t, s in zip(tilts, (0.05, -0.9))]
+    pose, q = perturb(truth_pose, truth_q, rng, rot=0.05, trans=0.03, dof=0.1)
+    (f,) = segment_tilt_factors(leg_model, tilts, X, Q, loss=loss)
+    values = _values(pose, q)
+    e0 = f.unwhitenedError(values)
+    assert e0.shape == (2,)
+    if loss is not None:
+        assert np.abs(e0).max() > 1.0 and np.abs(e0).min() < 2.0
+    A, b = f.linearize(values).jacobian()
+    h = 1e-6
+    cols = []
+    for i in range(6 + len(q)):
+        d = np.zeros(6 + len(q))
+        d[i] = h
+        es = [f.unwhitenedError(_values(pose.retract(s_ * d[:6]), q + s_ * d[6:]))
+              for s_ in (1, -1)]
+        cols.append((es[0] - es[1]) / (2 * h))
+    Hn = np.stack(cols, axis=1)
+    np.testing.assert_allclose(A, Hn, rtol=0, atol=TOL["jacobian_abs"] * np.abs(Hn).max())
+    np.testing.assert_allclose(-b, e0, rtol=0, atol=1e-9)
+    if loss is not None:  # 0.5 e'² is GTSAM's own loss of the whitened tilt error
+        from monotrack.solve import KEYPOINT_LOSSES
+
+        est, k = KEYPOINT_LOSSES[loss]
+        r = np.abs(segment_tilts(leg_model, tilts, pose, q) - [t.tilt for t in tilts]) / 0.1
+        np.testing.assert_allclose(0.5 * e0 ** 2, [est.Create(k).loss(x) for x in r],
+                                   rtol=1e-9, atol=1e-12)
+
+
+def test_tilts_pick_the_mirror_twin_that_keypoints_cannot(leg_model):
+    """Far away and zoomed in (a phone across a room is nearly affine), a segment and its
+    front/back mirror twin project alike: from a start turned the other way the keypoints
+    alone settle on a pose that fits them to a fraction of a pixel with a segment turned the
+    wrong way; with the detector's tilts the same solve returns the truth."""
+    from monotrack.solve import segment_tilt_factors, segment_tilts
+
+    camera = Camera(1920, 1080, 6000.0, 6000.0, 960.0, 540.0)
+    base = gtsam.Pose3(leg_scenario_pose().rotation(), np.array([0.05, -0.4, 12.0]))
+    q = np.array([0.6, 0.0, 0.0])
+    hip = leg_model.landmarks["hip_center"]
+    H = leg_model.transform_points(hip.part, np.asarray(hip.point, float)[None], base, q)[0]
+
+    def turned(angle):  # the whole leg turned about the camera's x axis through the hip
+        R = gtsam.Rot3.Rx(angle)
+        return gtsam.Pose3(R.compose(base.rotation()), R.rotate(base.translation() - H) + H)
+
+    truth = turned(np.radians(30.0))
+    ms = _matches(leg_model, camera, truth, q, sigma=2.0)
+    tilts = _tilts(leg_model, truth, q, sigma=0.25)
+    t_true = segment_tilts(leg_model, tilts, truth, q)
+    assert (t_true > 0.3).all()
+    kp = keypoint_factors(leg_model, camera, ms, X, Q)
+    tf = segment_tilt_factors(leg_model, tilts, X, Q)
+    prior = gtsam.PriorFactorVector(Q, q, gtsam.noiseModel.Isotropic.Sigma(3, 0.3))
+    found = []
+    for start in (turned(np.radians(-30.0)), base):   # two starts, as init_from_keypoints
+        graph = gtsam.NonlinearFactorGraph()
+        for f in kp + [prior]:
+            graph.push_back(f)
+        r = gtsam.LevenbergMarquardtOptimizer(graph, _values(start, q)).optimize()
+        found.append(r)
+        rms = np.sqrt(np.mean(keypoint_residuals_px(leg_model, camera, ms, r.atPose3(X),
+                                                    r.atVector(Q)) ** 2))
+        assert rms < 1.0                                # both fit the keypoints
+    t = [segment_tilts(leg_model, tilts, r.atPose3(X), r.atVector(Q)) for r in found]
+    assert (np.sign(t[0]) != np.sign(t_true)).any()     # the first is a twin
+    np.testing.assert_allclose(t[1], t_true, atol=0.02)  # the second the truth
+    kp_err = [kp[0].error(r) for r in found]
+    tilt_err = [tf[0].error(r) for r in found]
+    assert abs(kp_err[0] - kp_err[1]) < 0.5             # the keypoints cannot tell them apart
+    assert tilt_err[0] > 5.0 > 0.01 > tilt_err[1]       # the tilts can
+
+
+@pytest.mark.parametrize("change, field", [
+    ({"tilt": 1.5}, "tilt"), ({"tilt": float("nan")}, "tilt"), ({"sigma": 0.0}, "sigma"),
+    ({"part_b": "arm"}, "part_b"), ({"point_a": np.array([0.0, np.inf, 0.0])}, "point_a")])
+def test_bad_tilts_name_the_field(leg_model, change, field):
+    from monotrack.solve import segment_tilt_factors
+
+    t = _tilts(leg_model, leg_scenario_pose(), np.zeros(3))[0]
+    bad = type(t)(**{**t.__dict__, **change})
+    with pytest.raises(InputError, match=rf"tilts\[0\]\.{field}"):
+        segment_tilt_factors(leg_model, [bad], X, Q)
+
+
+def test_tilt_from_world():
+    from monotrack.solve import tilt_from_world
+
+    assert tilt_from_world([0, 0, 0], [0, 0.3, 0.4]) == pytest.approx(0.8)
+    assert np.isnan(tilt_from_world([1, 1, 1], [1, 1, 1]))

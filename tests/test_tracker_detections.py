@@ -391,3 +391,44 @@ def test_limb_sigmas_survive_the_matches_file(clip, tmp_path):
     with pytest.raises(InputError, match="edge_sigma") as e:
         load_frame_matches(tmp_path / "bad.npz", model)
     assert "bad.npz" in str(e.value)
+
+
+def _with_world(model, det, pose, dofs, rng, noise_m):
+    """The detection with a 3D estimate of its leg keypoints (truth + noise, camera frame)."""
+    names = list(det.names)
+    W = np.full((len(names), 3), np.nan)
+    for lm, kp in JOINTS.items():
+        m = model.landmarks[lm]
+        W[names.index(kp)] = (model.transform_points(m.part, m.point[None], pose, dofs)[0]
+                              + rng.normal(0, noise_m, 3))
+    return PersonDetection(det.names, det.pixels, det.confidence, det.mask,
+                           image_size=det.image_size, world=W)
+
+
+@pytest.mark.parametrize("seed", [7, 8])
+def test_detector_3d_keypoints_keep_the_depth(clip, seed):
+    """Keypoints alone (a flat image: no texture, no limbs) leave the depth free: a leg can
+    come nearer and turn out of the image plane with the same projection. The detector's 3D
+    keypoints (3 cm noise) give each segment's tilt towards the camera (SegmentTilt factors,
+    their sigma that noise's): the depth then stays within 10 cm of the truth on every frame,
+    and is better than without them."""
+    d, model, camera, truth, frames = clip
+    init = read_init(d / "init.json", model.dof_names)
+    flat = [np.full_like(frames[0], 128)] * len(frames)
+    zt = np.array([truth.pose(i).translation()[2] for i in range(len(frames))])
+    err = {}
+    for world in (False, True):
+        rng = np.random.default_rng(seed)
+        dets = {}
+        for i, f in enumerate(truth.frame):
+            det = detection_at(model, camera, truth.pose(i), truth.dofs[i], rng=rng, noise=2.0,
+                               with_mask=False)
+            dets[int(f)] = (_with_world(model, det, truth.pose(i), truth.dofs[i], rng, 0.03)
+                            if world else det)
+        # the tilt's sigma of this noise: sqrt(2) 3 cm over a ~0.4 m segment
+        cfg = TrackerConfig(keypoint_tilt_sigma=0.1)
+        res = Tracker(model, camera, 60.0, cfg).run(list(enumerate(flat)), init.cam_T_model,
+                                                    init.dofs, detections=lambda k: dets[k])
+        err[world] = np.abs(np.array([r.state.pose.translation()[2] for r in res]) - zt)
+    assert err[True].max() < 0.10
+    assert np.median(err[True]) < np.median(err[False])

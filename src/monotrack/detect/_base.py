@@ -120,7 +120,8 @@ def _box(pixels: np.ndarray, mask: np.ndarray | None,
 
 @dataclass(frozen=True, eq=False)
 class PersonDetection:
-    """One person in one image: 2D keypoints, their confidences and a segmentation mask.
+    """One person in one image: 2D keypoints, their confidences, a segmentation mask and the
+    detector's 3D estimate of the keypoints (world landmarks).
 
     Parameters
     ----------
@@ -142,11 +143,18 @@ class PersonDetection:
         Computed when not given.
     image_size : (int, int), optional
         ``(W, H)`` of the image (taken from the mask when there is one).
+    world : ndarray, (J, 3), float64, metres, or None
+        The detector's own 3D estimate of each keypoint relative to the person (MediaPipe's
+        ``pose_world_landmarks``): origin midway between the hips, axes aligned with the
+        camera's, ``x`` right, ``y`` down, ``z`` away from the camera (larger ``z`` is
+        farther). A learned monocular estimate, not a measurement. A NaN row (all three) for a
+        keypoint without one; None when the detector gives none.
 
     Raises
     ------
     InputError
-        Inconsistent shapes, confidences outside [0, 1] or NaN, a mask outside [0, 1].
+        Inconsistent shapes, confidences outside [0, 1] or NaN, a mask outside [0, 1], world
+        points that are infinite or partly NaN.
     """
 
     names: tuple[str, ...]
@@ -155,6 +163,7 @@ class PersonDetection:
     mask: np.ndarray | None = None
     box: np.ndarray | None = None
     image_size: tuple[int, int] | None = field(default=None)
+    world: np.ndarray | None = None
 
     def __post_init__(self):
         names = _check_names(self.names)
@@ -185,8 +194,26 @@ class PersonDetection:
         box = _box(pixels, mask, size) if self.box is None else np.array(self.box, float)
         if box.shape != (4,):
             raise InputError(f"expected shape (4,), got {box.shape}", field="box")
+        world = self.world
+        if world is not None:
+            try:
+                world = np.array(world, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise InputError(f"expected a ({j}, 3) array of numbers (metres)",
+                                 field="world") from None
+            if world.shape != (j, 3):
+                raise InputError(f"expected shape ({j}, 3) (keypoints, xyz), got "
+                                 f"{world.shape}", field="world")
+            if np.isinf(world).any():
+                raise InputError("expected finite (x, y, z) metres, got infinite values",
+                                 field="world")
+            nan = np.isnan(world)
+            if (nan.any(axis=1) != nan.all(axis=1)).any():
+                rows = np.flatnonzero(nan.any(axis=1) != nan.all(axis=1))
+                raise InputError(f"expected each row all finite or all NaN; rows "
+                                 f"{rows.tolist()} are partly NaN", field="world")
         for k, v in (("names", names), ("pixels", pixels), ("confidence", conf), ("mask", mask),
-                     ("box", box), ("image_size", size)):
+                     ("box", box), ("image_size", size), ("world", world)):
             object.__setattr__(self, k, v)
 
     def index(self, name: str) -> int:
@@ -319,6 +346,9 @@ class FakeDetector:
         ``(W, H)``; taken from the masks when given. Checked against the images passed in.
     description : str, optional
         Stored as the detector's name in ``detections.npz`` (default ``"fake"``).
+    world : array_like, (F, J, 3), float, metres, optional
+        World landmarks per frame (see :attr:`PersonDetection.world`); a frame whose rows are
+        all NaN gives ``world=None``.
 
     Raises
     ------
@@ -327,7 +357,7 @@ class FakeDetector:
     """
 
     def __init__(self, pixels, confidence, masks=None, names=None, image_size=None,
-                 description: str = "fake"):
+                 description: str = "fake", world=None):
         pixels = np.array(pixels, dtype=float)
         if pixels.ndim != 3 or pixels.shape[2] != 2:
             raise InputError(f"expected shape (F, J, 2), got {pixels.shape}", field="pixels")
@@ -351,8 +381,14 @@ class FakeDetector:
                                  f"{tuple(image_size)}", field="image_size")
             image_size = size
         self.image_size = None if image_size is None else tuple(int(s) for s in image_size)
+        if world is not None:
+            world = np.array(world, dtype=float)
+            if world.shape != (f, j, 3):
+                raise InputError(f"expected shape ({f}, {j}, 3), got {world.shape}",
+                                 field="world")
         self.description = str(description)
         self._pixels, self._confidence, self._masks = pixels, conf, masks
+        self._world = world
         self.n_frames = f
         self.position = 0
         # validate every frame now, not at the first call that reaches it
@@ -362,10 +398,13 @@ class FakeDetector:
         p = self._pixels[i]
         if np.isnan(p).all():
             return None
+        world = None
+        if self._world is not None and not np.isnan(self._world[i]).all():
+            world = self._world[i]
         try:
             return PersonDetection(self.names, p, self._confidence[i],
                                    None if self._masks is None else self._masks[i],
-                                   image_size=self.image_size)
+                                   image_size=self.image_size, world=world)
         except InputError as exc:
             raise InputError(exc.reason, field=f"{exc.field}[{i}]") from None
 

@@ -1,5 +1,7 @@
 """MediaPipe Pose (BlazePose, the legacy ``mediapipe.solutions.pose`` API) as a
-:class:`~monotrack.detect.KeypointDetector`: 33 keypoints and a person mask per frame.
+:class:`~monotrack.detect.KeypointDetector`: 33 keypoints, their 3D world landmarks (metres,
+origin between the hips: :attr:`~monotrack.detect.PersonDetection.world`) and a person mask per
+frame.
 
 An optional extra (``pip install 'monotrack[detect]'``, mediapipe 0.10.14): its wheel ships the
 pose detector, the ``full`` landmark model (``model_complexity=1``) and the segmentation head.
@@ -40,7 +42,8 @@ def _import_mediapipe():
 
 
 class MediaPipePose:
-    """MediaPipe Pose on BGR (or grey) frames: one person's 33 keypoints and mask.
+    """MediaPipe Pose on BGR (or grey) frames: one person's 33 keypoints, world landmarks and
+    mask.
 
     Parameters
     ----------
@@ -75,8 +78,10 @@ class MediaPipePose:
     -----
     Pixels: MediaPipe's normalised ``x`` is measured from the left *edge* of the image in
     image widths, so ``u = x W - 0.5`` (and ``v = y H - 0.5``) in monotrack's convention, whose
-    origin is the centre of the top-left pixel. Use as a context manager, or call
-    :meth:`close`, to free the graph.
+    origin is the centre of the top-left pixel. World landmarks: MediaPipe's
+    ``pose_world_landmarks`` as they are (``z`` grows away from the camera: on the Pose2Sim
+    cam04 clip, frames 70-90, the right knee's ``z`` exceeds the right hip's by 0.10-0.17 m, the
+    knee being the farther). Use as a context manager, or call :meth:`close`, to free the graph.
     """
 
     names = MEDIAPIPE_POSE_NAMES
@@ -147,7 +152,10 @@ class MediaPipePose:
         -------
         PersonDetection or None
             Pixels of the full image, confidence = MediaPipe's visibility, mask (H, W) float32
-            when ``segmentation``; None when no person is found.
+            when ``segmentation``, ``world`` (33, 3) metres = MediaPipe's
+            ``pose_world_landmarks`` (origin midway between the hips, ``x`` right, ``y`` down,
+            ``z`` away from the camera; None when MediaPipe gives none); None when no person
+            is found.
         """
         if self._pose is None:
             raise InputError("the detector is closed", field="detector")
@@ -181,7 +189,13 @@ class MediaPipePose:
             if mask.shape != (h, w):
                 mask = cv2.resize(mask, (w, h), interpolation=cv2.INTER_LINEAR)
             mask = np.clip(mask, 0.0, 1.0)
-        return PersonDetection(self.names, pixels, conf, mask, image_size=(w, h))
+        world = None
+        if res.pose_world_landmarks is not None:
+            # metres, person-centred: independent of the image size and of working_width
+            world = np.array([[p.x, p.y, p.z] for p in res.pose_world_landmarks.landmark], float)
+            if world.shape != (len(self.names), 3):  # pragma: no cover - a different mediapipe
+                world = None
+        return PersonDetection(self.names, pixels, conf, mask, image_size=(w, h), world=world)
 
     def reset(self) -> None:
         """Forget the tracked person (after a cut): the next frame runs the person detector."""

@@ -16,10 +16,15 @@ array          shape         dtype    meaning
 ``boxes``      (F, 4)        float64  optional: the person box ``(u0, v0, u1, v1)`` that chose
                                       each frame's crop (:func:`detect_video` with ``box``);
                                       NaN rows before the box's frame; absent without a box
+``world``      (F, J, 3)     float64  optional: the detector's world landmarks, metres, origin
+                                      between the hips, x right, y down, z away from the
+                                      camera; a row all NaN or all finite, a frame all NaN
+                                      without them; absent when the detector gave none
 ============== ============= ======== ==================================================
 
-A frame with no person has all its pixels NaN, confidences 0 and a zero mask. Files written
-before ``boxes`` existed load with ``boxes=None``.
+A frame with no person has all its pixels NaN, confidences 0, a zero mask and NaN world
+landmarks. Files written before ``boxes`` or ``world`` existed load with ``boxes=None`` /
+``world=None``.
 """
 
 from __future__ import annotations
@@ -68,7 +73,7 @@ CROP_SIDE = 512
 _FIELDS = ("names", "frames", "pixels", "confidence", "masks", "mask_scale", "image_size",
            "detector")
 #: Arrays a file may lack (older files): loaded as None.
-_OPTIONAL = ("boxes",)
+_OPTIONAL = ("boxes", "world")
 
 
 def mask_shape(image_size: tuple[int, int], scale: float) -> tuple[int, int]:
@@ -104,6 +109,11 @@ class DetectionTrack:
         :func:`detect_video`'s ``box`` following the person) from which each frame's crop was
         made; a NaN row for a frame before the box's frame; None when the detector saw whole
         frames.
+    world : ndarray, (F, J, 3), float64, metres, or None
+        The detector's world landmarks per frame (:attr:`PersonDetection.world`: origin midway
+        between the hips, ``x`` right, ``y`` down, ``z`` away from the camera); NaN rows where a
+        keypoint has none, a frame all NaN when there is no person or the detector gave no
+        world landmarks; None when it gave none on any frame.
     """
 
     names: tuple[str, ...]
@@ -115,6 +125,7 @@ class DetectionTrack:
     image_size: tuple[int, int]
     detector: str
     boxes: np.ndarray | None = None
+    world: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -145,7 +156,8 @@ class DetectionTrack:
         return np.clip(m, 0.0, 1.0)
 
     def detection(self, frame: int) -> PersonDetection | None:
-        """Frame ``frame``'s detection (mask upsampled to the image size); None: no person.
+        """Frame ``frame``'s detection (mask upsampled to the image size, ``world`` the frame's
+        world landmarks or None when it has none); None: no person.
 
         Raises
         ------
@@ -155,8 +167,11 @@ class DetectionTrack:
         i = self.position(frame)
         if np.isnan(self.pixels[i]).all():
             return None
+        world = None
+        if self.world is not None and not np.isnan(self.world[i]).all():
+            world = self.world[i]
         return PersonDetection(self.names, self.pixels[i], self.confidence[i], self.mask(frame),
-                               image_size=self.image_size)
+                               image_size=self.image_size, world=world)
 
 
 def _progress(iterable, total, enabled):
@@ -275,7 +290,8 @@ def _follow(box: np.ndarray, det: PersonDetection | None, size: tuple[int, int],
 def _uncrop(det: PersonDetection, crop: tuple[int, int, int], out_side: int,
             size: tuple[int, int], index) -> PersonDetection:
     """A detection made on a resized crop, in full-image pixels; its mask resampled into the
-    image (INTER_LINEAR; 0 outside the crop)."""
+    image (INTER_LINEAR; 0 outside the crop); its world landmarks (person-centred metres) as
+    they are."""
     c0, r0, side = crop
     s = side / out_side
     pixels = (det.pixels + 0.5) * s - 0.5 + (c0, r0)
@@ -295,7 +311,8 @@ def _uncrop(det: PersonDetection, crop: tuple[int, int, int], out_side: int,
                 np.ascontiguousarray(det.mask, np.float32), m, (x1 - x0, y1 - y0),
                 flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
         mask = np.clip(mask, 0.0, 1.0)
-    return PersonDetection(det.names, pixels, det.confidence, mask, image_size=(w, h))
+    return PersonDetection(det.names, pixels, det.confidence, mask, image_size=(w, h),
+                           world=det.world)
 
 
 def detect_video(frames: Iterable[tuple[int, np.ndarray]], detector: KeypointDetector, *,
@@ -345,8 +362,10 @@ def detect_video(frames: Iterable[tuple[int, np.ndarray]], detector: KeypointDet
     -------
     DetectionTrack
         Masks stored when the detector returned at least one; a frame whose detection has no
-        mask then stores a zero mask. With ``box``: ``boxes`` (F, 4), and the detector string
-        ends with ``"; person box (u0, v0, u1, v1) at frame K, margin m"``.
+        mask then stores a zero mask. World landmarks (``world``, (F, J, 3)) stored when the
+        detector returned them at least once; NaN on the other frames. With ``box``: ``boxes``
+        (F, 4), and the detector string ends with ``"; person box (u0, v0, u1, v1) at frame K,
+        margin m"``.
 
     Raises
     ------
@@ -371,7 +390,7 @@ def detect_video(frames: Iterable[tuple[int, np.ndarray]], detector: KeypointDet
     if total is None and hasattr(frames, "__len__"):
         total = len(frames)
     detector.reset()
-    idx, pix, conf, masks, boxes = [], [], [], [], []
+    idx, pix, conf, masks, boxes, world = [], [], [], [], [], []
     size = None
     scale = None
     any_mask = False
@@ -424,11 +443,13 @@ def detect_video(frames: Iterable[tuple[int, np.ndarray]], detector: KeypointDet
             pix.append(np.full((len(names), 2), np.nan))
             conf.append(np.zeros(len(names)))
             masks.append(None)
+            world.append(None)
             continue
         if tuple(det.names) != names:
             raise InputError("the detection's keypoint names differ from the detector's",
                              field="detector.names")
         pix.append(det.pixels)
+        world.append(det.world)
         conf.append(np.where(np.isnan(det.pixels[:, 0]), 0.0, det.confidence))
         if det.mask is not None:
             if det.mask.shape != hw:
@@ -446,6 +467,10 @@ def detect_video(frames: Iterable[tuple[int, np.ndarray]], detector: KeypointDet
     stored = None
     if any_mask:
         stored = np.stack([np.zeros(mshape, np.uint8) if m is None else m for m in masks])
+    stored_world = None
+    if any(w is not None for w in world):
+        nan = np.full((len(names), 3), np.nan)
+        stored_world = np.array([nan if w is None else w for w in world], np.float64)
     description = str(getattr(detector, "description", None) or type(detector).__name__)
     if box is not None:
         description += (f"; person box ({', '.join(f'{x:g}' for x in given)}) at frame "
@@ -453,7 +478,7 @@ def detect_video(frames: Iterable[tuple[int, np.ndarray]], detector: KeypointDet
     return DetectionTrack(names, np.array(idx, np.int64), np.array(pix, np.float64),
                           np.array(conf, np.float64), stored, float(scale) if any_mask else 0.0,
                           size, description,
-                          None if box is None else np.array(boxes, np.float64))
+                          None if box is None else np.array(boxes, np.float64), stored_world)
 
 
 def save_detections(path: str | Path, track: DetectionTrack) -> Path:
@@ -490,6 +515,8 @@ def save_detections(path: str | Path, track: DetectionTrack) -> Path:
     }
     if track.boxes is not None:
         arrays["boxes"] = np.asarray(track.boxes, np.float64)
+    if track.world is not None:
+        arrays["world"] = np.asarray(track.world, np.float64)
     _validate(arrays, path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
@@ -512,7 +539,8 @@ def load_detections(path: str | Path) -> DetectionTrack:
     ------
     InputError
         Unreadable or not an npz file, a missing field, a wrong dtype or shape, NaN or out of
-        range values, inconsistent NaNs / confidences — naming the file and the field.
+        range values, inconsistent NaNs / confidences, a ``boxes`` or ``world`` of the wrong
+        shape or with infinite or partly NaN rows — naming the file and the field.
     """
     path = Path(path)
     try:
@@ -614,5 +642,16 @@ def _validate(a: dict, path: Path) -> DetectionTrack:
         if (ok[:, 2] < ok[:, 0]).any() or (ok[:, 3] < ok[:, 1]).any():
             fail("boxes", "expected u0 <= u1 and v0 <= v1")
         boxes = boxes.astype(np.float64)
+    world = a.get("world")
+    if world is not None:
+        if world.dtype.kind != "f" or world.shape != (f, j, 3):
+            fail("world", f"expected float ({f}, {j}, 3) (frames, names, xyz), got "
+                          f"{world.dtype} {world.shape}")
+        if np.isinf(world).any():
+            fail("world", "infinite values")
+        nan = np.isnan(world)
+        if (nan.any(axis=2) != nan.all(axis=2)).any():
+            fail("world", "a keypoint's (x, y, z) must be all NaN or all finite")
+        world = world.astype(np.float64)
     return DetectionTrack(names, frames.astype(np.int64), pixels.astype(np.float64),
-                          conf.astype(np.float64), masks, scale, size, str(det), boxes)
+                          conf.astype(np.float64), masks, scale, size, str(det), boxes, world)

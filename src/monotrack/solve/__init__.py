@@ -15,6 +15,10 @@ from monotrack.solve._keypoints import (
     keypoint_factors,
     keypoint_residuals_px,
     keypoint_sigma_px,
+    SegmentTilt,
+    segment_tilt_factors,
+    segment_tilts,
+    tilt_from_world,
 )
 from monotrack.solve._localize import (
     Localization,
@@ -46,6 +50,10 @@ __all__ = [
     "keypoint_factors",
     "keypoint_residuals_px",
     "keypoint_sigma_px",
+    "SegmentTilt",
+    "segment_tilt_factors",
+    "segment_tilts",
+    "tilt_from_world",
     "localize",
     "paper_parameters",
     "paper_parameters_jacobian",

@@ -33,8 +33,9 @@ from monotrack.camera import Camera
 from monotrack.errors import InputError
 from monotrack.model import ArticulatedModel
 
-__all__ = ["KEYPOINT_LOSSES", "KeypointMatch", "keypoint_factors", "keypoint_residuals_px",
-           "keypoint_sigma_px"]
+__all__ = ["KEYPOINT_LOSSES", "KeypointMatch", "SegmentTilt", "keypoint_factors",
+           "keypoint_residuals_px", "keypoint_sigma_px", "segment_tilt_factors", "segment_tilts",
+           "tilt_from_world"]
 
 #: Robust losses of the keypoint factors, and their default thresholds (whitened units).
 KEYPOINT_LOSSES = {"huber": (gtsam.noiseModel.mEstimator.Huber, 2.4477),
@@ -61,6 +62,10 @@ class KeypointMatch:
         The detected keypoint (u, v), pixels (distorted, as in the image).
     sigma_px : float
         Its standard deviation per image coordinate, pixels.
+    world : ndarray, shape (3,), or None
+        The detector's own 3D estimate of the keypoint, metres, camera-aligned axes (z away from
+        the camera), any origin (MediaPipe: between the hips); None without one. Only
+        differences along segments are used (:class:`SegmentTilt`).
     """
 
     name: str
@@ -68,6 +73,7 @@ class KeypointMatch:
     point_model: np.ndarray
     pixel: np.ndarray
     sigma_px: float
+    world: np.ndarray | None = None
 
 
 def keypoint_sigma_px(confidence: ArrayLike, sigma_px: float, min_confidence: float
@@ -299,3 +305,185 @@ def keypoint_residuals_px(model: ArticulatedModel, camera: Camera,
     P = np.array([m.point_model for m in checked], float)
     pix, _ = camera.project(model.transform_points(parts, P, cam_T_model, dofs))
     return pix - np.array([m.pixel for m in checked], float)
+
+
+# ------------------------------------------------------------------------------ segment tilts
+@dataclass(frozen=True)
+class SegmentTilt:
+    """How far a segment between two landmarks turns towards or away from the camera.
+
+    A 2D detector that also estimates each joint in 3D (MediaPipe's world landmarks) says
+    which of a segment's ends is nearer the camera — what its image cannot say (a segment seen
+    in one view has a front/back mirror twin; docs/real_clips.md). Only the scale-free part is
+    used: the **tilt** ``t = (d · r) / |d|``, ``d`` the segment from landmark ``a`` to ``b`` and
+    ``r`` the unit viewing ray of its midpoint (``t > 0``: ``b`` farther than ``a``; ``t`` is the
+    sine of the segment's angle out of the plane facing the camera).
+
+    Attributes
+    ----------
+    name_a, name_b : str
+        The landmarks' names (``model.landmarks``).
+    part_a, part_b : str
+    point_a, point_b : ndarray, shape (3,)
+        Rest model-frame coordinates of the landmarks, metres.
+    tilt : float
+        The detector's tilt, in [-1, 1].
+    sigma : float
+        Its standard deviation (unitless; MediaPipe's against two calibrated views of the
+        Pose2Sim demo: 0.26 for the thigh, 0.20 for the shank).
+    """
+
+    name_a: str
+    part_a: str
+    point_a: np.ndarray
+    name_b: str
+    part_b: str
+    point_b: np.ndarray
+    tilt: float
+    sigma: float
+
+
+def _check_tilts(model: ArticulatedModel, tilts: Sequence[SegmentTilt]) -> list[SegmentTilt]:
+    out = list(tilts)
+    for i, t in enumerate(out):
+        where = f"tilts[{i}]"
+        if not isinstance(t, SegmentTilt):
+            raise InputError(f"expected a SegmentTilt, got {type(t).__name__}", None, where)
+        for part, pt, suffix in ((t.part_a, t.point_a, "a"), (t.part_b, t.point_b, "b")):
+            if not isinstance(part, str) or part not in model.parts:
+                raise InputError(f"unknown part {part!r}; the model has {model.part_names}",
+                                 None, f"{where}.part_{suffix}")
+            v = np.asarray(pt, dtype=float)
+            if v.shape != (3,) or not np.all(np.isfinite(v)):
+                raise InputError(f"expected 3 finite numbers, got {pt!r}", None,
+                                 f"{where}.point_{suffix}")
+        if not (isinstance(t.tilt, (int, float)) and math.isfinite(t.tilt)
+                and -1.0 <= t.tilt <= 1.0):
+            raise InputError(f"expected a number in [-1, 1], got {t.tilt!r}", None,
+                             where + ".tilt")
+        if not (isinstance(t.sigma, (int, float)) and math.isfinite(t.sigma) and t.sigma > 0):
+            raise InputError(f"expected a positive number, got {t.sigma!r}", None,
+                             where + ".sigma")
+    return out
+
+
+def _tilts_and_jacobian(model: ArticulatedModel, kin, parts_a, P_a, parts_b, P_b,
+                        jacobian: bool):
+    """Tilts (n,) of segments a -> b at ``kin`` and their Jacobian (n, 6 + k) (or None)."""
+    A, Ja = model.points_cam_jacobian(kin, parts_a, P_a)
+    B, Jb = model.points_cam_jacobian(kin, parts_b, P_b)
+    d = B - A
+    m = 0.5 * (A + B)
+    nd = np.linalg.norm(d, axis=1)
+    nm = np.linalg.norm(m, axis=1)
+    nd_safe = np.where(nd > 1e-12, nd, 1.0)
+    r = m / np.where(nm > 1e-12, nm, 1.0)[:, None]
+    u = d / nd_safe[:, None]
+    t = np.einsum("ni,ni->n", u, r)
+    if not jacobian:
+        return t, None
+    # dt = (r - t u) / |d| . dd + (I - r rᵀ) u / |m| . dm,  dd = dB - dA,  dm = (dA + dB) / 2
+    g_d = (r - t[:, None] * u) / nd_safe[:, None]
+    g_m = (u - np.einsum("ni,ni->n", r, u)[:, None] * r) / np.where(nm > 1e-12, nm, 1.0)[:, None]
+    H = (np.einsum("ni,nik->nk", g_d, Jb - Ja)
+         + 0.5 * np.einsum("ni,nik->nk", g_m, Ja + Jb))
+    return t, H
+
+
+class _TiltsError:
+    """CustomFactor callback: the whitened tilt errors ``(t − t_detected) / sigma``, each under
+    the square-rooted robust loss (a scalar: ``e' = sign(e) sqrt(2 rho(|e|))``)."""
+
+    def __init__(self, model, tilts: list[SegmentTilt], pose_key, dofs_key, loss, k):
+        self.model = model
+        self.parts_a = np.array([model.part_index(t.part_a) for t in tilts], int)
+        self.parts_b = np.array([model.part_index(t.part_b) for t in tilts], int)
+        self.P_a = np.array([t.point_a for t in tilts], float).reshape(-1, 3)
+        self.P_b = np.array([t.point_b for t in tilts], float).reshape(-1, 3)
+        self.target = np.array([t.tilt for t in tilts], float)
+        self.inv_sigma = 1.0 / np.array([t.sigma for t in tilts], float)
+        self.pose_key, self.dofs_key = pose_key, dofs_key
+        self.loss, self.k = loss, k
+
+    def __call__(self, this, values, jacobians):
+        pose = values.atPose3(self.pose_key)
+        q = values.atVector(self.dofs_key) if self.dofs_key is not None else np.zeros(0)
+        kin = self.model.kinematics(pose, q)
+        t, H = _tilts_and_jacobian(self.model, kin, self.parts_a, self.P_a, self.parts_b,
+                                   self.P_b, jacobians is not None)
+        e = (t - self.target) * self.inv_sigma
+        if H is not None:
+            H = H * self.inv_sigma[:, None]
+        if self.loss is not None:
+            r = np.abs(e)
+            rho, drho = _rho(self.loss, self.k, r)
+            sq = np.sqrt(2.0 * rho)
+            small = r < 1e-9
+            b = np.where(small | (sq < 1e-12), 1.0, drho / np.where(sq < 1e-12, 1.0, sq))
+            e = np.where(small, e, np.sign(e) * sq)
+            if H is not None:
+                H = b[:, None] * H
+        if jacobians is not None:
+            jacobians[0] = H[:, :6]
+            if self.dofs_key is not None:
+                jacobians[1] = H[:, 6:]
+        return e
+
+
+def segment_tilt_factors(model: ArticulatedModel, tilts: Sequence[SegmentTilt],
+                         pose_key: int = gtsam.symbol("x", 0),
+                         dofs_key: int | None = gtsam.symbol("q", 0), *,
+                         loss: str | None = "huber", threshold: float | None = None
+                         ) -> list[gtsam.NonlinearFactor]:
+    """A frame's segment tilts (:class:`SegmentTilt`) as one robust factor, for any GTSAM graph.
+
+    One row per tilt: ``(t(pose, dofs) − tilt) / sigma`` under the robust ``loss`` (as
+    :func:`keypoint_factors`), on a ``noiseModel.Unit``.
+
+    Returns
+    -------
+    factors : list of gtsam.CustomFactor
+        One factor (empty without tilts).
+
+    Raises
+    ------
+    InputError
+        On a malformed tilt, an unknown loss or a bad threshold.
+    """
+    checked = _check_tilts(model, tilts)
+    if loss is not None and loss not in KEYPOINT_LOSSES:
+        raise InputError(f"expected one of {sorted(KEYPOINT_LOSSES)} or None, got {loss!r}",
+                         None, "loss")
+    if threshold is not None and not (isinstance(threshold, (int, float))
+                                      and math.isfinite(threshold) and threshold > 0):
+        raise InputError(f"expected a positive number, got {threshold!r}", None, "threshold")
+    if not checked:
+        return []
+    k = KEYPOINT_LOSSES[loss][1] if loss is not None and threshold is None else threshold
+    dk = dofs_key if model.n_dofs else None
+    keys = [pose_key] + ([dk] if dk is not None else [])
+    err = _TiltsError(model, checked, pose_key, dk, loss, float(k) if k is not None else 0.0)
+    return [gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(len(checked)), keys, err)]
+
+
+def segment_tilts(model: ArticulatedModel, tilts: Sequence[SegmentTilt],
+                  cam_T_model: gtsam.Pose3 | ArrayLike, dofs: ArrayLike | None = None
+                  ) -> np.ndarray:
+    """The model's tilts of the given segments at a pose, shape (n,) (see :class:`SegmentTilt`)."""
+    checked = _check_tilts(model, tilts)
+    if not checked:
+        return np.zeros(0)
+    kin = model.kinematics(cam_T_model, dofs)
+    return _tilts_and_jacobian(model, kin,
+                               np.array([model.part_index(t.part_a) for t in checked]),
+                               np.array([t.point_a for t in checked], float),
+                               np.array([model.part_index(t.part_b) for t in checked]),
+                               np.array([t.point_b for t in checked], float), False)[0]
+
+
+def tilt_from_world(world_a: ArrayLike, world_b: ArrayLike) -> float:
+    """The tilt of a segment from a detector's 3D estimates of its ends (camera-aligned axes,
+    z away from the camera): ``(b − a)_z / |b − a|``; NaN when they coincide or are missing."""
+    d = np.asarray(world_b, float) - np.asarray(world_a, float)
+    n = float(np.linalg.norm(d))
+    return float(d[2] / n) if np.isfinite(n) and n > 1e-9 else float("nan")

@@ -28,12 +28,34 @@ from monotrack.errors import InputError
 from monotrack.model import ArticulatedModel
 from monotrack.solve import (
     KeypointMatch,
+    SegmentTilt,
     keypoint_factors,
     keypoint_residuals_px,
     keypoint_sigma_px,
+    segment_tilt_factors,
+    tilt_from_world,
 )
 
-__all__ = ["KeypointModality", "SilhouetteModality", "default_keypoint_map"]
+__all__ = ["KeypointModality", "SilhouetteModality", "default_keypoint_map", "keypoint_tilts"]
+
+#: the segments whose tilt a detector's 3D keypoints give (consecutive landmarks of a leg)
+_CHAIN = (("hip_center", "knee_center"), ("knee_center", "ankle_center"),
+          ("ankle_center", "toe"), ("heel", "toe"))
+
+
+def keypoint_tilts(matches: list[KeypointMatch], sigma: float) -> list[SegmentTilt]:
+    """The tilts towards / away from the camera of the leg's segments whose two ends were
+    matched with a detector's 3D estimate (``KeypointMatch.world``), each with ``sigma``."""
+    by = {m.name: m for m in matches if m.world is not None}
+    out = []
+    for a, b in _CHAIN:
+        if a in by and b in by:
+            t = tilt_from_world(by[a].world, by[b].world)
+            if np.isfinite(t):
+                ma, mb = by[a], by[b]
+                out.append(SegmentTilt(a, ma.part, ma.point_model, b, mb.part, mb.point_model,
+                                       float(np.clip(t, -1.0, 1.0)), float(sigma)))
+    return out
 
 #: model landmark -> detector keypoint, per side (MediaPipe's names; see monotrack.detect)
 _LEG = {side: {"hip_center": f"{side}_hip", "knee_center": f"{side}_knee",
@@ -81,6 +103,8 @@ class KeypointSettings:
     loss: str
     agree_sigmas: float
     min_keypoints: int
+    #: standard deviation of a segment's tilt from the detector's 3D keypoints (None: unused)
+    tilt_sigma: float | None = None
 
     @classmethod
     def from_config(cls, config, **changes) -> "KeypointSettings":
@@ -88,7 +112,8 @@ class KeypointSettings:
         c = config
         kw = dict(sigma_rel=c.keypoint_sigma_rel, min_sigma_px=c.keypoint_min_sigma_px,
                   min_confidence=c.keypoint_min_confidence, loss=c.keypoint_loss,
-                  agree_sigmas=c.keypoint_agree_sigmas, min_keypoints=c.min_keypoints)
+                  agree_sigmas=c.keypoint_agree_sigmas, min_keypoints=c.min_keypoints,
+                  tilt_sigma=c.keypoint_tilt_sigma if c.keypoint_tilts else None)
         return cls(**{**kw, **changes})
 
 
@@ -184,6 +209,7 @@ class KeypointModality:
         s = self.settings
         base = self.sigma_px(detection)
         names = list(detection.names)
+        world = getattr(detection, "world", None) if s.tilt_sigma is not None else None
         out = []
         for lm_name, kp_name in keypoint_map.items():
             if kp_name not in names:
@@ -195,12 +221,21 @@ class KeypointModality:
             if not (np.isfinite(px).all() and np.isfinite(sigma)):
                 continue
             lm = self.model.landmarks[lm_name]
-            out.append(KeypointMatch(lm_name, lm.part, np.asarray(lm.point, float), px, sigma))
+            w = None if world is None else np.asarray(world[j], float)
+            out.append(KeypointMatch(lm_name, lm.part, np.asarray(lm.point, float), px, sigma,
+                                     w if w is not None and np.isfinite(w).all() else None))
         return out if len(out) >= s.min_keypoints else []
 
     def factors(self, matches: list[KeypointMatch], pose_key: int, dofs_key: int) -> list:
-        return keypoint_factors(self.model, self.camera, matches, pose_key, dofs_key,
-                                loss=self.settings.loss)
+        """The keypoints' reprojection factor, and the segment-tilt factor of those with the
+        detector's 3D estimate (:func:`keypoint_tilts`)."""
+        out = keypoint_factors(self.model, self.camera, matches, pose_key, dofs_key,
+                               loss=self.settings.loss)
+        if self.settings.tilt_sigma is not None:
+            out += segment_tilt_factors(self.model,
+                                        keypoint_tilts(matches, self.settings.tilt_sigma),
+                                        pose_key, dofs_key, loss=self.settings.loss)
+        return out
 
     def normalized_errors(self, matches: list[KeypointMatch], cam_T_model, dofs) -> np.ndarray:
         """Each keypoint's reprojection error over its sigma at a pose, shape (n,) (inf behind

@@ -76,7 +76,8 @@ def save_matches(path: Path, model: ArticulatedModel, points: list[PointMatch],
     texture point each match is, the frame it was taken in and its surface normal (for the
     landmark smoother). With ``keypoints`` (:class:`monotrack.solve.KeypointMatch`) also
     ``keypoint_name``, ``keypoint_part``, ``keypoint_model``, ``keypoint_pixel`` and
-    ``keypoint_sigma`` (pixels).
+    ``keypoint_sigma`` (pixels), and ``keypoint_world`` (metres, NaN rows for none) when any has
+    the detector's 3D estimate.
     """
     extra = {}
     if any(m.sigma_px is not None for m in edges):
@@ -89,6 +90,9 @@ def save_matches(path: Path, model: ArticulatedModel, points: list[PointMatch],
                      keypoint_model=np.array([m.point_model for m in keypoints], float),
                      keypoint_pixel=np.array([m.pixel for m in keypoints], float),
                      keypoint_sigma=np.array([m.sigma_px for m in keypoints], float))
+        if any(m.world is not None for m in keypoints):
+            extra["keypoint_world"] = np.array([np.full(3, np.nan) if m.world is None
+                                                else m.world for m in keypoints], float)
     if point_tracks is not None:
         if len(point_tracks) != len(points):
             raise ValueError(f"{len(point_tracks)} point tracks for {len(points)} point matches")
@@ -113,11 +117,17 @@ def load_frame_keypoints(path: Path, model: ArticulatedModel) -> list:
         if "keypoint_name" not in d:
             return []
         names = model.part_names
+        n_kp = len(d["keypoint_name"])
+        world = (np.asarray(d["keypoint_world"], float) if "keypoint_world" in d.files
+                 else np.full((n_kp, 3), np.nan))
+        if world.shape != (n_kp, 3) or np.isinf(world).any():
+            raise InputError(f"expected ({n_kp}, 3) finite or NaN values, got shape "
+                             f"{world.shape}", path, "keypoint_world")
         out = [KeypointMatch(str(n), names[int(p)], np.asarray(m, float), np.asarray(px, float),
-                             float(sg))
-               for n, p, m, px, sg in zip(d["keypoint_name"], d["keypoint_part"],
-                                          d["keypoint_model"], d["keypoint_pixel"],
-                                          d["keypoint_sigma"])]
+                             float(sg), w if np.isfinite(w).all() else None)
+               for n, p, m, px, sg, w in zip(d["keypoint_name"], d["keypoint_part"],
+                                             d["keypoint_model"], d["keypoint_pixel"],
+                                             d["keypoint_sigma"], world)]
     except (OSError, KeyError, ValueError, IndexError) as exc:
         raise InputError(f"cannot read stored keypoints ({exc})", path) from None
     return out
@@ -555,7 +565,7 @@ class _ScaledDetections:
             np.asarray(d.mask, np.float32), self.size, interpolation=cv2.INTER_LINEAR)
         return PersonDetection(tuple(d.names), (np.asarray(d.pixels, float) + 0.5) * self.scale
                                - 0.5, np.asarray(d.confidence, float), mask,
-                               image_size=self.size)
+                               image_size=self.size, world=d.world)  # metres: unscaled
 
 
 def _initial_guesses(filt, prior) -> list[tuple]:
@@ -689,7 +699,8 @@ def smooth_tracked(tracked: str | Path, model: ArticulatedModel, mode: str = "ba
         else:
             est = SequenceEstimator(model.n_dofs, 1.0 / fps, accel, mode=mode, lag=lag,
                                     prior=prior)
-            from monotrack.solve import keypoint_factors
+            from monotrack.solve import keypoint_factors, segment_tilt_factors
+            from monotrack.track._modalities import keypoint_tilts
 
             guesses = _initial_guesses(filt, prior)
             for i, (f, pts, edges, _) in enumerate(stored):
@@ -700,6 +711,10 @@ def smooth_tracked(tracked: str | Path, model: ArticulatedModel, mode: str = "ba
                 if keypoints[f]:
                     factors = factors + keypoint_factors(model, camera, keypoints[f], X(f), Q(f),
                                                          loss=config.keypoint_loss)
+                    if config.keypoint_tilts:   # as the tracker's keypoint modality
+                        factors += segment_tilt_factors(
+                            model, keypoint_tilts(keypoints[f], config.keypoint_tilt_sigma),
+                            X(f), Q(f), loss=config.keypoint_loss)
                 est.add_frame(f, factors, initial_guess=(pose, dofs))
                 bar.update()
             est.finalize()

@@ -173,6 +173,16 @@ class TrackerConfig:
         standard deviations of the projected landmark.
     min_keypoints : int
         Fewer confident keypoints than this and the detection is not used.
+    keypoint_tilts : bool
+        When the detector also estimates the keypoints in 3D (MediaPipe's world landmarks),
+        each leg segment's tilt towards or away from the camera becomes a factor
+        (:class:`monotrack.solve.SegmentTilt`): what one view cannot see — a segment and its
+        front/back mirror twin project alike — and, with the segment lengths, the depth.
+    keypoint_tilt_sigma : float
+        Its standard deviation (the sine of the segment's angle out of the image plane).
+        MediaPipe against two calibrated views of the Pose2Sim demo: RMS 0.26 thigh, 0.20
+        shank; 0.25 over-trusted it on the Sports2D walker (3D knee flexion 20 deg above the
+        side view's 2D angle), 0.4 and 0.6 did not: 0.4 (docs/tracker.md, "Real video").
     limb_polarity : {"auto", "dark-body", "any"}
         Edge polarity of the limbs: ``dark-body`` (dark tights on a light background, the
         paper's setting), ``any``, or ``auto`` (``any`` when a person mask is given).
@@ -253,6 +263,8 @@ class TrackerConfig:
     keypoint_loss: str = "huber"
     keypoint_agree_sigmas: float = 3.0
     min_keypoints: int = 2
+    keypoint_tilts: bool = True
+    keypoint_tilt_sigma: float = 0.4
     limb_polarity: str = "auto"
     mask_band_px: float = 12.0
     limb_source: str = "image"
@@ -275,6 +287,7 @@ class TrackerConfig:
         for name in ("min_point_distance", "renew_radius", "limb_segment_px", "limb_search_half",
                      "sigma_px", "reinit_search_factor", "keypoint_sigma_rel",
                      "keypoint_min_sigma_px", "keypoint_agree_sigmas", "mask_band_px", "mask_sigma_px",
+                     "keypoint_tilt_sigma",
                      "max_innovation", "max_position_sigma_m", "max_dof_sigma_deg"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
@@ -302,9 +315,10 @@ class TrackerConfig:
             if getattr(self, name) not in allowed:
                 raise InputError(f"expected one of {', '.join(allowed)}, got "
                                  f"{getattr(self, name)!r}", field=name)
-        if not isinstance(self.limb_outline_correction, (bool, np.bool_)):
-            raise InputError(f"expected True or False, got {self.limb_outline_correction!r}",
-                             field="limb_outline_correction")
+        for name in ("limb_outline_correction", "keypoint_tilts"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise InputError(f"expected True or False, got {getattr(self, name)!r}",
+                                 field=name)
         for name in ("accel_sigma", "init_sigma", "init_velocity_sigma", "reinit_sigma"):
             v = getattr(self, name)
             if len(v) != 3 or not all(np.isfinite(a) and a > 0 for a in v):
