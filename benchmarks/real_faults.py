@@ -109,7 +109,9 @@ def folder_frames(folder: Path, n: int):
 def case_detections(case_dir: Path, n: int):
     out = case_dir / "detections.npz"
     if out.exists():
-        return load_detections(out)
+        cached = load_detections(out)
+        if cached.world is not None:     # written before the 3D keypoints were stored: redo
+            return cached
     t0 = time.perf_counter()
     with MediaPipePose(model_complexity=1, segmentation=True) as det:
         track = detect_video(folder_frames(case_dir / "frames", n), det, progress=False,
@@ -247,7 +249,8 @@ def main(argv=None) -> int:
     del frames
 
     # 3. the first pose from the clean frame
-    ki = init_from_keypoints(model, cam04, det["clean"].detection(args.start), side="right")
+    ki = init_from_keypoints(model, cam04, det["clean"].detection(args.start), side="right",
+                             config=tracker_config(args.set))
     print(f"init at frame {args.start}: keypoint RMS {ki.rms_px:.1f} px, hip at "
           f"{ki.cam_T_model.translation()[2]:.2f} m, knee {np.degrees(ki.dofs[0]):.0f} deg; "
           f"problems: {ki.problems or 'none'}", flush=True)

@@ -64,7 +64,9 @@ JOINTS = ("hip", "knee", "ankle")
 def detections(root: Path, cam: str, work: Path) -> DetectionTrack:
     out = work / f"detections_{cam}.npz"
     if out.exists():
-        return load_detections(out)
+        cached = load_detections(out)
+        if cached.world is not None:     # written before the 3D keypoints were stored: redo
+            return cached
     t0 = time.perf_counter()
     with MediaPipePose(model_complexity=1, segmentation=True) as det:
         track = detect_video(video_frames(root / DEMO / "videos" / f"{cam}.mp4"), det,
@@ -87,18 +89,20 @@ def cameras(root: Path) -> dict:
 
 
 def keypoints_at(track: DetectionTrack, names, frame: float, min_conf: float = 0.5):
-    """Keypoints at a fractional frame (linear interpolation between the two neighbours)."""
+    """Keypoints at a fractional frame (linear interpolation between the two neighbours), from
+    the track's arrays (``track.detection`` would build each frame's full-size mask)."""
     f0 = int(np.floor(frame))
     a = frame - f0
+    idx = [list(track.names).index(n) for n in names]
     out = []
     for f in (f0, f0 + 1):
-        d = track.detection(f) if 0 <= f < len(track) else None
-        if d is None:
+        if not 0 <= f < len(track):
             return None
-        idx = [list(d.names).index(n) for n in names]
-        if np.min(d.confidence[idx]) < min_conf:
+        i = track.position(f)
+        px, conf = track.pixels[i, idx], track.confidence[i, idx]
+        if np.isnan(px).any() or np.min(conf) < min_conf:
             return None
-        out.append(np.asarray(d.pixels[idx], float))
+        out.append(np.asarray(px, float))
     return (1 - a) * out[0] + a * out[1]
 
 
@@ -222,6 +226,8 @@ def main(argv=None) -> int:
     ap.add_argument("--end", type=int, default=100)
     ap.add_argument("--json", help="write the figures here")
     ap.add_argument("--working-width", type=int, help="track at this width (pixels)")
+    ap.add_argument("--no-overlay", action="store_true",
+                    help="no overlay video (its drawing and encoding are not counted then)")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="a TrackerConfig setting (repeatable), e.g. --set keypoint_sigma_rel=0.005")
     args = ap.parse_args(argv)
@@ -246,7 +252,7 @@ def main(argv=None) -> int:
     # 3. cam04 alone
     cam04, T04 = cams["cam04"]
     det0 = tracks["cam04"].detection(args.start)
-    ki = init_from_keypoints(model, cam04, det0, side="right")
+    ki = init_from_keypoints(model, cam04, det0, side="right", config=tracker_config(args.set))
     print(f"init at frame {args.start}: keypoint RMS {ki.rms_px:.1f} px, depth bound "
           f"{ki.depth_bound_m:.2f} m, hip at {ki.cam_T_model.translation()[2]:.2f} m, knee "
           f"{np.degrees(ki.dofs[0]):.0f} deg; problems: {ki.problems or 'none'}")
@@ -258,7 +264,7 @@ def main(argv=None) -> int:
     summary = track_video(root / DEMO / "videos" / "cam04.mp4", model, cam04, init, out,
                           start=args.start, end=args.end, detections=tracks["cam04"],
                           config=config, working_width=args.working_width,
-                          progress=True, overlay=work / "overlay_cam04.mp4")
+                          progress=True, overlay=None if args.no_overlay else work / "overlay_cam04.mp4")
     seconds = time.perf_counter() - t0
 
     # 4. the criteria

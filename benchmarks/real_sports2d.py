@@ -77,7 +77,9 @@ JOINTS = ("hip", "knee", "ankle")
 def detections(video: Path, work: Path) -> DetectionTrack:
     out = work / "detections.npz"
     if out.exists():
-        return load_detections(out)
+        cached = load_detections(out)
+        if cached.world is not None:     # written before the 3D keypoints were stored: redo
+            return cached
     t0 = time.perf_counter()
     with MediaPipePose(model_complexity=1, segmentation=True) as det:
         track = detect_video(video_frames(video), det, progress=True, box=WALKER_BOX,
@@ -147,7 +149,8 @@ def main(argv=None) -> int:
           f"{leg_lengths(base)['shank']:.3f} m)")
 
     det0 = track.detection(args.start)
-    ki = init_from_keypoints(model, camera, det0, side=args.side)
+    ki = init_from_keypoints(model, camera, det0, side=args.side,
+                             config=tracker_config(args.set))
     print(f"init at frame {args.start} ({args.side} leg): keypoint RMS {ki.rms_px:.1f} px, depth "
           f"bound {ki.depth_bound_m:.2f} m, hip at {ki.cam_T_model.translation()[2]:.2f} m, knee "
           f"{np.degrees(ki.dofs[0]):.0f} deg; problems: {ki.problems or 'none'}")

@@ -365,3 +365,43 @@ def test_tilt_from_world():
 
     assert tilt_from_world([0, 0, 0], [0, 0.3, 0.4]) == pytest.approx(0.8)
     assert np.isnan(tilt_from_world([1, 1, 1], [1, 1, 1]))
+
+
+@pytest.mark.parametrize("loss", [None, "huber", "tukey"])
+@pytest.mark.parametrize("with_offset", [False, True])
+def test_keypoints_and_tilts_in_one_factor_equal_the_two_factors(leg_model, loss, with_offset,
+                                                                 rng):
+    """The tracker puts a frame's tilts in its keypoint factor (one forward kinematics): the
+    rows are the keypoint factor's then the tilt factor's, and the Jacobian is the central
+    differences' on the manifold."""
+    from monotrack.solve import segment_tilt_factors
+
+    truth_pose, truth_q = leg_scenario_pose(), np.array([0.7, 0.1, -0.05])
+    ms = _matches(leg_model, CAMERA_DIST, truth_pose, truth_q, rng=rng, noise=3.0)
+    tilts = _tilts(leg_model, truth_pose, truth_q, sigma=0.1, shift=0.3)
+    pose, q = perturb(truth_pose, truth_q, rng, rot=0.05, trans=0.03, dof=0.1)
+    off = np.array([0.01, -0.02, 0.015]) if with_offset else None
+    keys = {m.name: O for m in ms[:2]} if with_offset else None
+    (both,) = keypoint_factors(leg_model, CAMERA_DIST, ms, X, Q, loss=loss, offset_keys=keys,
+                               tilts=tilts)
+    (kp,) = keypoint_factors(leg_model, CAMERA_DIST, ms, X, Q, loss=loss, offset_keys=keys)
+    (tf,) = segment_tilt_factors(leg_model, tilts, X, Q, loss=loss)
+    v = _values(pose, q, off)
+    np.testing.assert_allclose(both.unwhitenedError(v),
+                               np.r_[kp.unwhitenedError(v), tf.unwhitenedError(v)], atol=1e-12)
+    A, b = both.linearize(v).jacobian()
+    n = 6 + len(q) + (3 if with_offset else 0)
+    h = 1e-6
+    cols = []
+    for i in range(n):
+        d = np.zeros(n)
+        d[i] = h
+        es = [both.unwhitenedError(_values(pose.retract(s_ * d[:6]), q + s_ * d[6:9],
+                                           None if off is None else off + s_ * d[9:]))
+              for s_ in (1, -1)]
+        cols.append((es[0] - es[1]) / (2 * h))
+    Hn = np.stack(cols, axis=1)
+    np.testing.assert_allclose(A, Hn, rtol=0, atol=TOL["jacobian_abs"] * np.abs(Hn).max())
+    # tilts alone (no keypoint above its confidence) still make a factor
+    (only,) = keypoint_factors(leg_model, CAMERA_DIST, [], X, Q, loss=loss, tilts=tilts)
+    np.testing.assert_allclose(only.unwhitenedError(v), tf.unwhitenedError(v), atol=1e-12)

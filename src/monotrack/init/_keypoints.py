@@ -90,7 +90,7 @@ def _depth_bound(model: ArticulatedModel, camera: Camera, detection,
 
 def init_from_keypoints(model: ArticulatedModel, camera: Camera, detection, *,
                         side: str = "right", n_rotations: int = 12,
-                        max_rms_rel: float = 0.03) -> KeypointInit:
+                        max_rms_rel: float = 0.03, config=None) -> KeypointInit:
     """Fit the model's first pose to a detection's keypoints (no clicks).
 
     Parameters
@@ -105,6 +105,10 @@ def init_from_keypoints(model: ArticulatedModel, camera: Camera, detection, *,
         Starts: rotations of the leg about its hip-knee axis.
     max_rms_rel : float
         A keypoint RMS above this fraction of the person's size is reported as a problem.
+    config : monotrack.track.TrackerConfig, optional
+        The keypoint settings (confidence threshold, sigmas, segment tilts from the
+        detector's 3D keypoints) are the tracker's: the default config, or this one (its
+        ``side`` is replaced by ``side``).
 
     Returns
     -------
@@ -116,7 +120,9 @@ def init_from_keypoints(model: ArticulatedModel, camera: Camera, detection, *,
 
     if detection is None:
         raise InputError("no person detected on this frame", None, "detection")
-    c = TrackerConfig(side=side).validate()
+    from dataclasses import replace
+
+    c = (TrackerConfig(side=side) if config is None else replace(config, side=side)).validate()
     kmod = KeypointModality(model, camera, default_keypoint_map(model, side),
                             KeypointSettings.from_config(c, loss="huber", min_keypoints=3))
     kp = kmod.matches(detection)

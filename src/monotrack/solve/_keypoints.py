@@ -151,11 +151,23 @@ class _KeypointsError:
 
     def __init__(self, model: ArticulatedModel, camera: Camera, matches: list[KeypointMatch],
                  pose_key: int, dofs_key: int | None, offset_slots: list[int | None],
-                 n_offsets: int, loss: str | None, threshold: float):
+                 n_offsets: int, loss: str | None, threshold: float,
+                 tilts: list | None = None):
         self.model = model
         self.camera = camera
-        self.parts = np.array([model.part_index(m.part) for m in matches], int)
-        self.points = np.array([m.point_model for m in matches], float).reshape(-1, 3)
+        tilts = list(tilts or [])
+        self.n_tilts = len(tilts)
+        n = len(matches)
+        # the tilts' ends go through the same kinematics, after the keypoints' landmarks
+        self.parts = np.array([model.part_index(m.part) for m in matches]
+                              + [model.part_index(t.part_a) for t in tilts]
+                              + [model.part_index(t.part_b) for t in tilts], int)
+        self.all_points = np.array([m.point_model for m in matches]
+                                   + [t.point_a for t in tilts] + [t.point_b for t in tilts],
+                                   float).reshape(-1, 3)
+        self.points = self.all_points[:n]
+        self.tilt_target = np.array([t.tilt for t in tilts], float)
+        self.tilt_inv_sigma = 1.0 / np.array([t.sigma for t in tilts], float)
         self.pixels = np.array([m.pixel for m in matches], float).reshape(-1, 2)
         self.inv_sigma = 1.0 / np.array([m.sigma_px for m in matches], float)
         self.pose_key, self.dofs_key = pose_key, dofs_key
@@ -169,7 +181,7 @@ class _KeypointsError:
                  jacobians: list | None) -> np.ndarray:
         pose = values.atPose3(self.pose_key)
         q = values.atVector(self.dofs_key) if self.dofs_key is not None else np.zeros(0)
-        P = self.points
+        P = self.all_points
         keys = this.keys()
         first_offset = 1 + (self.dofs_key is not None)
         if self.n_offsets:
@@ -178,7 +190,9 @@ class _KeypointsError:
                 if slot is not None:
                     P[i] += values.atVector(keys[first_offset + slot])
         kin = self.model.kinematics(pose, q)
-        P_c, J_c = self.model.points_cam_jacobian(kin, self.parts, P)
+        P_all, J_all = self.model.points_cam_jacobian(kin, self.parts, P)
+        n, m_t = self.n, self.n_tilts
+        P_c, J_c = P_all[:n], J_all[:n]
         pix, valid, J_pix = self.camera.project_jacobian(P_c)
         e = np.where(valid[:, None], (np.nan_to_num(pix) - self.pixels), BEHIND_CAMERA_ERROR)
         e = e * np.where(valid, self.inv_sigma, 1.0)[:, None]                  # (n, 2)
@@ -210,18 +224,33 @@ class _KeypointsError:
                 if Ho is not None:
                     Ho = robust(Ho)
             e = a[:, None] * e
+        e = e.reshape(-1)
         if jacobians is not None:
             H = H.reshape(2 * self.n, -1)
+            if Ho is not None:
+                Ho = Ho.reshape(2 * self.n, -1)
+        if m_t:   # the segment tilts' rows (no offsets)
+            A, B = P_all[n:n + m_t], P_all[n + m_t:]
+            t, Ht = _tilts_from_points(A, J_all[n:n + m_t], B, J_all[n + m_t:],
+                                       jacobians is not None)
+            et = (t - self.tilt_target) * self.tilt_inv_sigma
+            et, Ht = _robust_scalar(self.loss, self.k, et,
+                                    None if Ht is None else Ht * self.tilt_inv_sigma[:, None])
+            e = np.concatenate([e, et])
+            if jacobians is not None:
+                H = np.vstack([H, Ht])
+                if Ho is not None:
+                    Ho = np.vstack([Ho, np.zeros((m_t, Ho.shape[1]))])
+        if jacobians is not None:
             jacobians[0] = H[:, :6]
             i = 1
             if self.dofs_key is not None:
                 jacobians[i] = H[:, 6:]
                 i += 1
             if Ho is not None:
-                Ho = Ho.reshape(2 * self.n, -1)
                 for s_ in range(self.n_offsets):
                     jacobians[i + s_] = Ho[:, 3 * s_:3 * s_ + 3]
-        return e.reshape(-1)
+        return e
 
 
 def keypoint_factors(model: ArticulatedModel, camera: Camera,
@@ -229,7 +258,8 @@ def keypoint_factors(model: ArticulatedModel, camera: Camera,
                      pose_key: int = gtsam.symbol("x", 0),
                      dofs_key: int | None = gtsam.symbol("q", 0), *,
                      loss: str | None = "huber", threshold: float | None = None,
-                     offset_keys: dict[str, int] | None = None
+                     offset_keys: dict[str, int] | None = None,
+                     tilts: Sequence["SegmentTilt"] = ()
                      ) -> list[gtsam.NonlinearFactor]:
     """The keypoints of one frame as one robust reprojection factor, for any GTSAM graph.
 
@@ -255,6 +285,10 @@ def keypoint_factors(model: ArticulatedModel, camera: Camera,
         ``{landmark name: key}`` of per-subject offset variables (vectors of 3, metres, in the
         part's rest frame) added to the landmark before projection; landmarks not listed have
         none.
+    tilts : sequence of SegmentTilt, optional
+        Segment tilts from the detector's 3D keypoints, as rows after the keypoints' (the
+        errors of :func:`segment_tilt_factors`, same loss), in the same factor: one forward
+        kinematics serves both. They take no offsets.
 
     Returns
     -------
@@ -267,6 +301,7 @@ def keypoint_factors(model: ArticulatedModel, camera: Camera,
         On a malformed match, an unknown loss or a bad threshold.
     """
     checked = _check(model, matches)
+    tilts = _check_tilts(model, tilts)
     if loss is not None and loss not in KEYPOINT_LOSSES:
         raise InputError(f"expected one of {sorted(KEYPOINT_LOSSES)} or None, got {loss!r}",
                          None, "loss")
@@ -274,7 +309,8 @@ def keypoint_factors(model: ArticulatedModel, camera: Camera,
                                       and math.isfinite(threshold) and threshold > 0):
         raise InputError(f"expected a positive number, got {threshold!r}", None, "threshold")
     if not checked:
-        return []
+        return segment_tilt_factors(model, tilts, pose_key, dofs_key, loss=loss,
+                                    threshold=threshold)
     k = KEYPOINT_LOSSES[loss][1] if loss is not None and threshold is None else threshold
     dk = dofs_key if model.n_dofs else None
     offset_list: list[int] = []
@@ -289,8 +325,9 @@ def keypoint_factors(model: ArticulatedModel, camera: Camera,
         slots.append(offset_list.index(ok))
     keys = [pose_key] + ([dk] if dk is not None else []) + offset_list
     err = _KeypointsError(model, camera, checked, pose_key, dk, slots, len(offset_list), loss,
-                          float(k) if k is not None else 0.0)
-    return [gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * len(checked)), keys, err)]
+                          float(k) if k is not None else 0.0, tilts)
+    return [gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * len(checked) + len(tilts)),
+                               keys, err)]
 
 
 def keypoint_residuals_px(model: ArticulatedModel, camera: Camera,
@@ -372,6 +409,12 @@ def _tilts_and_jacobian(model: ArticulatedModel, kin, parts_a, P_a, parts_b, P_b
     """Tilts (n,) of segments a -> b at ``kin`` and their Jacobian (n, 6 + k) (or None)."""
     A, Ja = model.points_cam_jacobian(kin, parts_a, P_a)
     B, Jb = model.points_cam_jacobian(kin, parts_b, P_b)
+    return _tilts_from_points(A, Ja, B, Jb, jacobian)
+
+
+def _tilts_from_points(A, Ja, B, Jb, jacobian: bool):
+    """Tilts (n,) of segments with camera-frame ends ``A``, ``B`` (n, 3) of Jacobians ``Ja``,
+    ``Jb`` (n, 3, d), and the tilts' Jacobian (n, d) (or None)."""
     d = B - A
     m = 0.5 * (A + B)
     nd = np.linalg.norm(d, axis=1)
@@ -388,6 +431,19 @@ def _tilts_and_jacobian(model: ArticulatedModel, kin, parts_a, P_a, parts_b, P_b
     H = (np.einsum("ni,nik->nk", g_d, Jb - Ja)
          + 0.5 * np.einsum("ni,nik->nk", g_m, Ja + Jb))
     return t, H
+
+
+def _robust_scalar(loss: str | None, k: float, e: np.ndarray, H: np.ndarray | None):
+    """Square-rooted robust loss on scalar whitened errors: ``e' = sign(e) sqrt(2 rho(|e|))``
+    and its Jacobian ``rho'(|e|) / sqrt(2 rho) · H``."""
+    if loss is None:
+        return e, H
+    r = np.abs(e)
+    rho, drho = _rho(loss, k, r)
+    sq = np.sqrt(2.0 * rho)
+    small = r < 1e-9
+    b = np.where(small | (sq < 1e-12), 1.0, drho / np.where(sq < 1e-12, 1.0, sq))
+    return np.where(small, e, np.sign(e) * sq), (None if H is None else b[:, None] * H)
 
 
 class _TiltsError:
@@ -414,15 +470,7 @@ class _TiltsError:
         e = (t - self.target) * self.inv_sigma
         if H is not None:
             H = H * self.inv_sigma[:, None]
-        if self.loss is not None:
-            r = np.abs(e)
-            rho, drho = _rho(self.loss, self.k, r)
-            sq = np.sqrt(2.0 * rho)
-            small = r < 1e-9
-            b = np.where(small | (sq < 1e-12), 1.0, drho / np.where(sq < 1e-12, 1.0, sq))
-            e = np.where(small, e, np.sign(e) * sq)
-            if H is not None:
-                H = b[:, None] * H
+        e, H = _robust_scalar(self.loss, self.k, e, H)
         if jacobians is not None:
             jacobians[0] = H[:, :6]
             if self.dofs_key is not None:

@@ -32,7 +32,6 @@ from monotrack.solve import (
     keypoint_factors,
     keypoint_residuals_px,
     keypoint_sigma_px,
-    segment_tilt_factors,
     tilt_from_world,
 )
 
@@ -229,13 +228,10 @@ class KeypointModality:
     def factors(self, matches: list[KeypointMatch], pose_key: int, dofs_key: int) -> list:
         """The keypoints' reprojection factor, and the segment-tilt factor of those with the
         detector's 3D estimate (:func:`keypoint_tilts`)."""
-        out = keypoint_factors(self.model, self.camera, matches, pose_key, dofs_key,
-                               loss=self.settings.loss)
-        if self.settings.tilt_sigma is not None:
-            out += segment_tilt_factors(self.model,
-                                        keypoint_tilts(matches, self.settings.tilt_sigma),
-                                        pose_key, dofs_key, loss=self.settings.loss)
-        return out
+        tilts = (keypoint_tilts(matches, self.settings.tilt_sigma)
+                 if self.settings.tilt_sigma is not None else [])
+        return keypoint_factors(self.model, self.camera, matches, pose_key, dofs_key,
+                                loss=self.settings.loss, tilts=tilts)
 
     def normalized_errors(self, matches: list[KeypointMatch], cam_T_model, dofs) -> np.ndarray:
         """Each keypoint's reprojection error over its sigma at a pose, shape (n,) (inf behind

@@ -699,7 +699,7 @@ def smooth_tracked(tracked: str | Path, model: ArticulatedModel, mode: str = "ba
         else:
             est = SequenceEstimator(model.n_dofs, 1.0 / fps, accel, mode=mode, lag=lag,
                                     prior=prior)
-            from monotrack.solve import keypoint_factors, segment_tilt_factors
+            from monotrack.solve import keypoint_factors
             from monotrack.track._modalities import keypoint_tilts
 
             guesses = _initial_guesses(filt, prior)
@@ -709,12 +709,10 @@ def smooth_tracked(tracked: str | Path, model: ArticulatedModel, mode: str = "ba
                                          cam_T_model=pose, dofs=dofs)
                            if len(pts) + len(edges) else [])
                 if keypoints[f]:
+                    tilts = (keypoint_tilts(keypoints[f], config.keypoint_tilt_sigma)
+                             if config.keypoint_tilts else [])  # as the keypoint modality
                     factors = factors + keypoint_factors(model, camera, keypoints[f], X(f), Q(f),
-                                                         loss=config.keypoint_loss)
-                    if config.keypoint_tilts:   # as the tracker's keypoint modality
-                        factors += segment_tilt_factors(
-                            model, keypoint_tilts(keypoints[f], config.keypoint_tilt_sigma),
-                            X(f), Q(f), loss=config.keypoint_loss)
+                                                         loss=config.keypoint_loss, tilts=tilts)
                 est.add_frame(f, factors, initial_guess=(pose, dofs))
                 bar.update()
             est.finalize()

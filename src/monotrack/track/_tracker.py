@@ -181,8 +181,9 @@ class TrackerConfig:
     keypoint_tilt_sigma : float
         Its standard deviation (the sine of the segment's angle out of the image plane).
         MediaPipe against two calibrated views of the Pose2Sim demo: RMS 0.26 thigh, 0.20
-        shank; 0.25 over-trusted it on the Sports2D walker (3D knee flexion 20 deg above the
-        side view's 2D angle), 0.4 and 0.6 did not: 0.4 (docs/tracker.md, "Real video").
+        shank. On the Sports2D walker (a side view) 0.25 and 0.4 over-trusted it (the knee
+        hyperextended, 20 % of frames tracked), 0.6 did not and was better than no tilts on
+        both clips: 0.6 (docs/tracker.md, "Real video").
     limb_polarity : {"auto", "dark-body", "any"}
         Edge polarity of the limbs: ``dark-body`` (dark tights on a light background, the
         paper's setting), ``any``, or ``auto`` (``any`` when a person mask is given).
@@ -264,7 +265,7 @@ class TrackerConfig:
     keypoint_agree_sigmas: float = 3.0
     min_keypoints: int = 2
     keypoint_tilts: bool = True
-    keypoint_tilt_sigma: float = 0.4
+    keypoint_tilt_sigma: float = 0.6
     limb_polarity: str = "auto"
     mask_band_px: float = 12.0
     limb_source: str = "image"
