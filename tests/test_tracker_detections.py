@@ -294,6 +294,30 @@ def test_cli_model_scale_and_init_from_detections(clip, tmp_path):
     data = json.loads(out.read_text())
     assert data["frame"] == 1 and data["init"]["method"] == "keypoints"
     assert abs(data["dofs"]["knee_flexion"] - truth.dofs[1][0]) < np.radians(15)
+    # without --frame: the first frame that shows the leg (no person on frame 0, a hesitant
+    # knee on frame 1)
+    conf = np.stack([x.confidence for x in dets])
+    pix = np.stack([x.pixels for x in dets])
+    pix[0] = np.nan
+    conf[0] = 0.0
+    conf[1, list(dets[0].names).index("right_knee")] = 0.2
+    track = detect_video(((i, np.zeros((camera.height, camera.width, 3), np.uint8))
+                          for i in range(3)), FakeDetector(pix, conf, image_size=(
+                              camera.width, camera.height)), progress=False)
+    save_detections(tmp_path / "late.npz", track)
+    out3 = tmp_path / "init3.json"
+    assert main(["init", str(d / "frames"), "--model", str(d / "model"), "--camera",
+                 str(d / "camera.json"), "--detections", str(tmp_path / "late.npz"),
+                 "--out", str(out3)]) == 0
+    assert json.loads(out3.read_text())["frame"] == 2
+    conf[:, list(dets[0].names).index("right_ankle")] = 0.1   # never the whole leg
+    track = detect_video(((i, np.zeros((camera.height, camera.width, 3), np.uint8))
+                          for i in range(3)), FakeDetector(pix, conf, image_size=(
+                              camera.width, camera.height)), progress=False)
+    save_detections(tmp_path / "never.npz", track)
+    assert main(["init", str(d / "frames"), "--model", str(d / "model"), "--camera",
+                 str(d / "camera.json"), "--detections", str(tmp_path / "never.npz"),
+                 "--out", str(tmp_path / "init4.json")]) == 2
     # an ankle keypoint 200 px below the leg: three points alone are fitted by a leg at half
     # the distance; the person mask shows it is not the person's leg: refused, nothing
     # written; --force writes it with its problems

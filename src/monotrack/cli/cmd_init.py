@@ -30,7 +30,8 @@ def register(sub) -> None:
                    help="write init.json even when the checks fail (they are printed)")
     p.add_argument("--out", required=True, help="init.json to write")
     p.add_argument("--frame", type=int,
-                   help="frame to solve (default: the clicks' frame, or 0 with --auto)")
+                   help="frame to solve (default: the clicks' frame; with --detections the "
+                        "first frame showing the leg; 0 with --auto)")
     p.add_argument("--overlay", metavar="PNG", help="write the model drawn on the frame here")
     p.add_argument("--no-root-above", action="store_true",
                    help="--auto: do not assume the root part hangs above its chain in the image "
@@ -87,17 +88,29 @@ def run(args) -> int:
     if not (np.isfinite(args.click_sigma) and args.click_sigma > 0):
         raise InputError(f"expected a positive number, got {args.click_sigma}", None,
                          "--click-sigma")
-    frame = args.frame if args.frame is not None else (clicks.frame if clicks else 0)
+    track = None
+    if args.detections:
+        from monotrack.detect import load_detections
+
+        track = load_detections(args.detections)
+    if args.frame is not None:
+        frame = args.frame
+    elif clicks is not None:
+        frame = clicks.frame
+    elif track is not None:   # the first frame that shows the leg
+        frame = _first_frame_with_leg(track, args.side, args.detections)
+        print(f"first frame with a confident {args.side} hip, knee and ankle: {frame}")
+    else:
+        frame = 0
     image = _read_frame(args.video, frame)
     if image.shape != (camera.height, camera.width):
         raise InputError(f"the frames are {image.shape[1]}x{image.shape[0]}, the camera "
                          f"{camera.width}x{camera.height}", args.video)
     problems: list[str] = []
-    if args.detections:
-        from monotrack.detect import load_detections
+    if track is not None:
         from monotrack.init import init_from_keypoints
 
-        det = load_detections(args.detections).detection(frame)
+        det = track.detection(frame)
         if det is None:
             raise InputError(f"no person detected on frame {frame}", args.detections,
                              "--frame")
@@ -149,3 +162,22 @@ def run(args) -> int:
     print(f"{how} init of frame {frame}: IoU {result.iou:.3f} with the silhouette, "
           f"{result.n_limbs} limbs, {result.seconds:.1f} s; wrote {args.out}")
     return 0
+
+
+def _first_frame_with_leg(track, side: str, path) -> int:
+    """The first frame of ``track`` whose ``side`` hip, knee and ankle are all at least as
+    confident as the tracker's ``keypoint_min_confidence``."""
+    import numpy as np
+
+    from monotrack.track import TrackerConfig
+
+    names = list(track.names)
+    want = [f"{side}_{j}" for j in ("hip", "knee", "ankle")]
+    if not all(n in names for n in want):
+        raise InputError(f"the detector has no {', '.join(want)} keypoints", path, "names")
+    idx = [names.index(n) for n in want]
+    ok = np.all(track.confidence[:, idx] >= TrackerConfig().keypoint_min_confidence, axis=1)
+    if not ok.any():
+        raise InputError(f"no frame shows a confident {side} hip, knee and ankle", path,
+                         "confidence")
+    return int(track.frames[int(np.flatnonzero(ok)[0])])

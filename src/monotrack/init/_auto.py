@@ -643,16 +643,17 @@ def render_iou(model: ArticulatedModel, camera: Camera, sil: np.ndarray, cam_T_m
 def refine_on_limbs(model: ArticulatedModel, camera: Camera, image: np.ndarray,
                     cam_T_model, dofs, search_px=(16.0, 12.0, 8.0, 8.0, 6.0, 6.0),
                     sigma_px: float = 1.0, point_matches=(), priors=None, seed: int = 0,
-                    tracker=None):
+                    limbs=None):
     """Iterated limb registration + robust localisation from a starting pose.
 
     Returns
     -------
     (cam_T_model gtsam.Pose3, dofs ndarray, Localization or None, edge matches list)
     """
-    from monotrack.track import Tracker, TrackerConfig
+    from monotrack.track import LimbModality, TrackerConfig
 
-    tracker = tracker or Tracker(model, camera, 60.0, TrackerConfig(seed=seed))
+    limbs = limbs or LimbModality(model, camera, TrackerConfig(seed=seed).validate(),
+                                  np.random.default_rng(seed))
     priors = _dof_priors(model) if priors is None else priors
     pose = cam_T_model if isinstance(cam_T_model, gtsam.Pose3) else gtsam.Pose3(
         np.asarray(cam_T_model, float))
@@ -660,7 +661,7 @@ def refine_on_limbs(model: ArticulatedModel, camera: Camera, image: np.ndarray,
     loc, em = None, []
     for sh in search_px:
         try:
-            found = tracker.limb_matches(image, pose, q, search_half=sh)
+            found = limbs.at_pose(image, pose, q, search_half=sh)
         except Exception:  # a pose far off the image: no limbs
             found = []
         if len(found) + len(point_matches) < 3:
@@ -732,15 +733,16 @@ def auto_init(model: ArticulatedModel, camera: Camera, image: np.ndarray,
         # a side view's mirror is the pose itself: keep the mirrors distinct from the starts
         starts = _distinct(starts + _with_prior(model, hulls, mirrored, cfg.root_above),
                            2 * len(starts), min_angle_deg=10.0, min_dof_deg=8.0)
-    from monotrack.track import Tracker, TrackerConfig
+    from monotrack.track import LimbModality, TrackerConfig
 
-    tracker = Tracker(model, camera, 60.0, TrackerConfig(seed=cfg.seed))
+    limbs = LimbModality(model, camera, TrackerConfig(seed=cfg.seed).validate(),
+                         np.random.default_rng(cfg.seed))
     priors = _dof_priors(model, cfg.narrow_prior_fraction)
     finals = []
     for h in starts:
         pose, q, loc, em = refine_on_limbs(model, camera, img, h.cam_T_model, h.dofs,
                                            cfg.limb_search_px, cfg.sigma_px, priors=priors,
-                                           seed=cfg.seed, tracker=tracker)
+                                           seed=cfg.seed, limbs=limbs)
         score = render_iou(model, camera, sil, pose, q)
         finals.append(Hypothesis(pose.matrix(), np.asarray(q, float), score,
                                  _robust_rms(loc, em)))
@@ -751,7 +753,7 @@ def auto_init(model: ArticulatedModel, camera: Camera, image: np.ndarray,
     if cfg.final_search_px:
         pose2, q2, loc2, em2 = refine_on_limbs(model, camera, img, pose, q, cfg.final_search_px,
                                                cfg.sigma_px, priors=priors, seed=cfg.seed,
-                                               tracker=tracker)
+                                               limbs=limbs)
         score2 = render_iou(model, camera, sil, pose2, q2) if loc2 is not None else -1.0
         if score2 >= best.score:  # kept only if the rendering fits the silhouette better
             pose, q, loc, em = pose2, q2, loc2, em2

@@ -149,20 +149,21 @@ def manual_init(model: ArticulatedModel, camera: Camera, image: np.ndarray, clic
         scored.append(Hypothesis(T, q, ov - rms / (10.0 * sigma_px)))
     scored.sort(key=lambda h: -h.score)
     finals = []
-    from monotrack.track import Tracker, TrackerConfig
+    from monotrack.track import LimbModality, TrackerConfig
 
-    tracker = Tracker(model, camera, 60.0, TrackerConfig(seed=seed))
+    limbs = LimbModality(model, camera, TrackerConfig(seed=seed).validate(),
+                         np.random.default_rng(seed))
     for h in _distinct(scored, n_limb, 10.0, 8.0):
         pose, q, loc, em = refine_on_limbs(model, camera, img, h.cam_T_model, h.dofs,
                                            sigma_px=1.0, point_matches=matches, seed=seed,
-                                           tracker=tracker)
+                                           limbs=limbs)
         if loc is None:
             continue
         # the clicks chose the basin; the limbs alone (with the DOF priors) are more precise
         # than a few clicks: polish on them, and keep it if the clicks still agree
         pose2, q2, loc2, em2 = refine_on_limbs(model, camera, img, pose, q,
                                                search_px=(6.0, 6.0, 6.0), sigma_px=1.0,
-                                               seed=seed, tracker=tracker)
+                                               seed=seed, limbs=limbs)
         if loc2 is not None:
             r2 = _click_rms(model, camera, pose2, q2, part, P, pix)
             if r2 <= max(3.0 * sigma_px, 1.5 * _click_rms(model, camera, pose, q, part, P, pix)):

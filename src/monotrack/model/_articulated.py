@@ -19,6 +19,7 @@ whose axis and centre, moved by every transform before it on the chain, are ``ax
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from types import MappingProxyType
 
 import gtsam
 import numpy as np
@@ -229,6 +230,38 @@ class ArticulatedModel:
         """6 + k: the root pose's local coordinates, then the DOFs."""
         return 6 + len(self.dofs)
 
+    # ------------------------------------------------------------------ the kinematic tree
+    # (read-only views, for solvers that unroll the kinematics: monotrack.solve)
+    @property
+    def part_indices(self) -> MappingProxyType:
+        """``{part name: index}`` in :attr:`part_names` order (read-only)."""
+        return MappingProxyType(self._index)
+
+    @property
+    def topological_order(self) -> tuple[int, ...]:
+        """Part indices, every parent before its children (the root first)."""
+        return tuple(self._topo)
+
+    @property
+    def parent_indices(self) -> np.ndarray:
+        """Each part's parent index, -1 for the root, shape (n_parts,) (a read-only copy)."""
+        a = np.array(self._parent_index, dtype=int)
+        a.setflags(write=False)
+        return a
+
+    @property
+    def part_dofs(self) -> tuple[tuple[int, ...], ...]:
+        """Per part, the indices of the DOFs of its joint to its parent, in order."""
+        return tuple(tuple(int(j) for j in js) for js in self._joint_dofs)
+
+    @property
+    def dof_moves(self) -> np.ndarray:
+        """``[part, dof]`` True when the DOF moves the part (its own joint's or an
+        ancestor's), bool (n_parts, k) (a read-only copy)."""
+        a = self._moves.copy()
+        a.setflags(write=False)
+        return a
+
     def part_index(self, name: str) -> int:
         try:
             return self._index[name]
@@ -283,7 +316,14 @@ class ArticulatedModel:
                 f"dofs={self.dof_names})")
 
     # ------------------------------------------------------------------ kinematics
-    def _check_dofs(self, dofs: ArrayLike | None) -> np.ndarray:
+    def check_dofs(self, dofs: ArrayLike | None) -> np.ndarray:
+        """A DOF vector as floats, shape (k,) in :attr:`dof_names` order (zeros for None).
+
+        Raises
+        ------
+        ValueError
+            On another shape.
+        """
         if dofs is None:
             return np.zeros(len(self.dofs))
         q = np.asarray(dofs, dtype=float).reshape(-1)
@@ -291,6 +331,8 @@ class ArticulatedModel:
             raise ValueError(f"Expected dofs with shape ({len(self.dofs)},) in the order "
                              f"{self.dof_names}, got shape {np.shape(dofs)}")
         return q
+
+    _check_dofs = check_dofs
 
     def kinematics(self, cam_T_model: gtsam.Pose3 | ArrayLike,
                    dofs: ArrayLike | None = None) -> Kinematics:
@@ -305,6 +347,11 @@ class ArticulatedModel:
         """
         T = as_matrix(cam_T_model)
         return self._kinematics(T, self._check_dofs(dofs))
+
+    def kinematics_unchecked(self, T: np.ndarray, q: np.ndarray) -> Kinematics:
+        """:meth:`kinematics` without validation, for inner loops: ``T`` a float (4, 4)
+        ``cam_T_model`` matrix, ``q`` float (k,) (:meth:`check_dofs`)."""
+        return self._kinematics(T, q)
 
     def _kinematics(self, T: np.ndarray, q: np.ndarray) -> Kinematics:
         n = len(self._parts)

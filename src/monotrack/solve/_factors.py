@@ -299,7 +299,7 @@ class FrameResiduals:
         ``W_o = sigma_px² A_o A_oᵀ``, ``A_o = d(residuals_o)/d(pixels_o)`` at the model points of
         the given configuration.
         """
-        Prow = self._rows_cam(as_matrix(cam_T_model), self.model._check_dofs(dofs))[0]
+        Prow = self._rows_cam(as_matrix(cam_T_model), self.model.check_dofs(dofs))[0]
         A = self.residual_pixel_jacobians(Prow)
         return (self.obs_sigmas ** 2)[:, None, None] * (A @ np.swapaxes(A, 1, 2))
 
@@ -326,7 +326,7 @@ class FrameResiduals:
             If an observation's residual covariance is singular there (a model point at the
             optical centre, or an edge seen end-on), naming the observation.
         """
-        self._linearize_noise(as_matrix(cam_T_model), self.model._check_dofs(dofs))
+        self._linearize_noise(as_matrix(cam_T_model), self.model.check_dofs(dofs))
 
     def _linearize_noise(self, T: np.ndarray, q: np.ndarray) -> None:
         """:meth:`linearize_noise` without checks (inner loop)."""
@@ -424,7 +424,7 @@ class FrameResiduals:
 
         The reference path, through ``model.points_cam_jacobian`` (slower than the whitened one).
         """
-        kin = self.model._kinematics(T, q)
+        kin = self.model.kinematics_unchecked(T, q)
         P_c, J = self.model.points_cam_jacobian(kin, self.part_idx, self.points_model)
         r = np.einsum("obj,obj->ob", self.normals_cam, P_c[self.row_points])
         H = np.einsum("obj,objk->obk", self.normals_cam, J[self.row_points])
@@ -494,9 +494,9 @@ class _FastKinematics:
     def __init__(self, model: ArticulatedModel):
         self.n_parts = len(model.part_names)
         k = self.k = model.n_dofs
-        self.topo = list(model._topo)
-        self.parent = [int(p) for p in model._parent_index]
-        self.joint = [list(js) for js in model._joint_dofs]
+        self.topo = list(model.topological_order)
+        self.parent = [int(p) for p in model.parent_indices]
+        self.joint = [list(js) for js in model.part_dofs]
         self.rot = np.array([d.type == "rotation" for d in model.dofs], dtype=bool)
         axis = np.array([d.axis for d in model.dofs], dtype=float).reshape(k, 3)
         center = np.array([d.center if d.type == "rotation" else np.zeros(3)
@@ -526,7 +526,7 @@ class _FastKinematics:
         self.sel[:, 1, 1] = 1.0
         self.sel[:, 0, 2] = ~self.rot
         self.chain = [(i, self.parent[i], self.joint[i]) for i in self.topo]
-        self.moves = model._moves
+        self.moves = model.dof_moves
         self._masks: dict = {}
 
     def __call__(self, T: np.ndarray, q: np.ndarray):

@@ -474,7 +474,7 @@ def localize(model: ArticulatedModel, camera: Camera,
     except ValueError as exc:
         raise InputError(str(exc), None, "cam_T_model0") from None
     try:
-        q0 = model._check_dofs(dofs0)
+        q0 = model.check_dofs(dofs0)
     except ValueError as exc:
         raise InputError(str(exc), None, "dofs0") from None
     if not np.isfinite(q0).all():

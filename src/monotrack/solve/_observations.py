@@ -194,7 +194,7 @@ def pack_matches(model: ArticulatedModel, point_matches: Sequence[PointMatch],
     """
     pts = list(point_matches)
     edges = list(edge_matches)
-    index = model._index
+    index = model.part_indices
     try:
         point_parts = np.array([index[m.part] for m in pts if isinstance(m, PointMatch)],
                                dtype=int)

@@ -15,6 +15,11 @@ from monotrack.track._estimator import (
     SequenceEstimator,
     SequenceResult,
 )
+from monotrack.track._modalities import (
+    KeypointModality,
+    LimbModality,
+    SilhouetteModality,
+)
 from monotrack.track._run import (
     draw_overlay,
     load_matches,
@@ -30,8 +35,11 @@ __all__ = [
     "SMOOTHERS",
     "FrameResult",
     "FrameState",
+    "KeypointModality",
+    "LimbModality",
     "SequenceEstimator",
     "SequenceResult",
+    "SilhouetteModality",
     "TrackedSurfacePoint",
     "Tracker",
     "TrackerConfig",

@@ -132,7 +132,7 @@ class LandmarkFrameError:
         out, Hs, Hl = [], [], None
         if self.n_points:
             pm = self.p0 + np.einsum("nij,nj->ni", self.bases, uv)
-            kin = self.model._kinematics(T, q)
+            kin = self.model.kinematics_unchecked(T, q)
             P_c, J = self.model.points_cam_jacobian(kin, self.parts, pm)
             out.append(np.einsum("naj,nj->na", self.LN, P_c).reshape(-1))
             if jacobians:

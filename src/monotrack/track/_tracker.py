@@ -39,25 +39,25 @@ from numpy.typing import ArrayLike
 from monotrack.camera import Camera
 from monotrack.errors import InputError
 from monotrack.features import (
-    EdgeAdjacency,
     PointList,
     extract_patches,
-    limb_edges,
-    limb_segments,
     local_affine,
     match_points,
-    register_limbs,
     select_texture_points,
-    visible_edges,
 )
 from monotrack.model import ArticulatedModel
 from monotrack.render import render
 from monotrack.solve import EdgeMatch, PointMatch, frame_factors, localize
 from monotrack.solve.motion import Q, X
-from monotrack.track._estimator import FrameState, SequenceEstimator, _gaussian_prior_factor
+from monotrack.track._estimator import (
+    FrameState,
+    SequenceEstimator,
+    _gaussian_prior_factor,
+)
 from monotrack.track._modalities import (
     KeypointModality,
     KeypointSettings,
+    LimbModality,
     SilhouetteModality,
     default_keypoint_map,
 )
@@ -278,7 +278,7 @@ class TrackerConfig:
     required_dofs: tuple[str, ...] = ("knee_flexion",)
     seed: int = 0
 
-    def validate(self) -> "TrackerConfig":
+    def validate(self) -> TrackerConfig:
         for name in ("n_points", "patch_half", "min_patch_half", "search_half", "lifetime",
                      "limb_samples", "init_iterations", "min_observations", "lost_after",
                      "reinit_after"):
@@ -447,8 +447,6 @@ class Tracker:
         self._accel = accel
         self.estimator = SequenceEstimator(k, 1.0 / self.fps, accel, mode=mode, lag=lag)
         self.rng = np.random.default_rng(c.seed)
-        self._adjacency = [EdgeAdjacency.from_mesh(model.parts[n].mesh) for n in model.part_names]
-        self._vertices = [np.asarray(model.parts[n].mesh.vertices, float) for n in model.part_names]
         self._face_normals = [np.asarray(model.parts[n].mesh.face_normals, float)
                               for n in model.part_names]
         self.points: PointList | None = None
@@ -458,13 +456,12 @@ class Tracker:
         self._first_frame: int | None = None
         self.log: list[str] = []
         self._person_mask: np.ndarray | None = None
-        self._band_cache: tuple | None = None
-        self._mask_image_cache: tuple | None = None
         self._rendered: tuple | None = None
         kmap = default_keypoint_map(model, c.side) if keypoint_map is None else keypoint_map
         self.keypoints = (KeypointModality(model, camera, kmap, KeypointSettings.from_config(c))
                           if kmap else None)
         self.silhouette = SilhouetteModality(c.mask_band_px, c.min_mask_inside)
+        self.limbs = LimbModality(model, camera, c, self.rng, self.silhouette)
         self._limits = model.widened_limits(c.dof_limit_margin_deg) if model.n_dofs else None
         req = [model.dof_index(n) for n in c.required_dofs if n in model.dof_names]
         if c.required_dofs != TrackerConfig().required_dofs and len(req) < len(c.required_dofs):
@@ -478,98 +475,13 @@ class Tracker:
     def _limb_matches(self, image: np.ndarray, kin, depth: np.ndarray | None,
                       widen: float = 1.0, mask: np.ndarray | None = None
                       ) -> tuple[list[EdgeMatch], int]:
-        """Limb segments at ``kin`` registered on the image's steps (all at once); with a person
-        ``mask``, edges of either polarity (``limb_polarity``) near its boundary only, or on the
-        mask itself (``limb_source``): those carry ``mask_sigma_px`` (EdgeMatch.sigma_px)."""
-        c = self.config
-        H, W = image.shape
-        segs_all, owner, ends, offsets = [], [], [], []
-        for i, name in enumerate(self.model.part_names):
-            G = kin.cam_T_parts[i]
-            V_cam = self._vertices[i] @ G[:3, :3].T + G[:3, 3]
-            adj = self._adjacency[i]
-            edges = limb_edges(V_cam, adj.faces, adj)
-            if len(edges) == 0:
-                continue
-            if depth is not None:
-                edges = edges[visible_edges(V_cam, edges, depth, self.camera.project,
-                                            tolerance=0.01)]
-            pix, valid = self.camera.project(V_cam)
-            if len(edges) and not valid.all():
-                edges = edges[valid[edges].all(axis=1)]
-            if len(edges) == 0:
-                continue
-            segs = limb_segments(edges, np.nan_to_num(pix, nan=-1e6),
-                                 segment_length=c.limb_segment_px, min_length=c.limb_min_px,
-                                 max_deviation=c.limb_max_deviation_px)
-            seg = np.stack([segs.pixels_a, segs.pixels_b], axis=1)        # (S, 2, 2)
-            inside = ((seg.min(axis=(1, 2)) >= 2) & (seg[:, :, 0].max(axis=1) <= W - 3)
-                      & (seg[:, :, 1].max(axis=1) <= H - 3))
-            segs_all.append(seg[inside])
-            owner += [i] * int(inside.sum())
-            ends += list(zip(segs.vertex_a[inside], segs.vertex_b[inside]))
-            if c.limb_outline_correction:
-                offsets.append(segs.outline_offsets(c.limb_samples)[inside])
-        if not owner:
-            return [], 0
-        polarity = c.limb_polarity
-        if polarity == "auto":
-            polarity = "dark-body" if mask is None else "any"
-        segs = np.concatenate(segs_all)
-        offs = np.concatenate(offsets) if offsets else None
-        kw = dict(n_samples=c.limb_samples, search_half=widen * c.limb_search_half)
-        source = c.limb_source if mask is not None else "image"
-        if source != "mask":
-            m = register_limbs(image, segs, self.rng, dark_side=1 if polarity == "dark-body"
-                               else 0, outline_offsets=offs,
-                               edge_mask=None if mask is None else self._band(mask), **kw)
-            ok, ends_px = m.ok.copy(), m.segments.copy()
-        else:
-            ok, ends_px = np.zeros(len(segs), bool), np.zeros((len(segs), 2, 2))
-        sigmas = np.full(len(segs), float(c.sigma_px))
-        if source != "image" and not ok.all():
-            # the person is the bright side of the mask image: a "light body"
-            todo = np.flatnonzero(~ok)
-            mm = register_limbs(self._mask_image(mask), segs[todo], self.rng, dark_side=-1,
-                                outline_offsets=None if offs is None else offs[todo], **kw)
-            ok[todo] = mm.ok
-            ends_px[todo] = mm.segments
-            sigmas[todo] = c.mask_sigma_px
-        out = [EdgeMatch(self.model.part_names[i], self._vertices[i][a], self._vertices[i][b],
-                         ends_px[s, 0], ends_px[s, 1],
-                         None if sigmas[s] == c.sigma_px else float(sigmas[s]))
-               for s, (i, (a, b)) in enumerate(zip(owner, ends)) if ok[s]]
-        return out, len(owner)
+        return self.limbs.matches(image, kin, depth, widen, mask)
 
     def limb_matches(self, image: np.ndarray, cam_T_model, dofs,
                      search_half: float | None = None,
                      mask: np.ndarray | None = None) -> list[EdgeMatch]:
-        """Limbs of the model at a pose, registered on the image's steps (and the person mask).
-
-        Parameters
-        ----------
-        image : ndarray, shape (H, W), uint8
-        cam_T_model : gtsam.Pose3 or array-like, shape (4, 4)
-        dofs : array-like, shape (k,)
-        search_half : float, optional
-            Search either side of each predicted limb, pixels (default the config's).
-        mask : ndarray, shape (H, W), float in [0, 1], optional
-            A person mask (:attr:`monotrack.detect.PersonDetection.mask`): limbs as the
-            config's ``limb_polarity`` / ``limb_source`` say.
-
-        Returns
-        -------
-        list of EdgeMatch
-            One per merged limb segment whose registration succeeded (hidden limbs removed
-            with a Z-buffer at that pose); those registered on the mask carry its sigma.
-        """
-        kin = self.model.kinematics(cam_T_model, dofs)
-        depth = render(self.model, self.camera, cam_T_model, dofs, kinematics=kin).depth
-        widen = 1.0 if search_half is None else search_half / self.config.limb_search_half
-        if mask is not None and np.shape(mask) != np.shape(image)[:2]:
-            raise InputError(f"expected a mask of the image's shape {np.shape(image)[:2]}, got "
-                             f"{np.shape(mask)}", field="mask")
-        return self._limb_matches(image, kin, depth, widen, mask)[0]
+        """Limbs of the model at a pose: :meth:`LimbModality.at_pose`."""
+        return self.limbs.at_pose(image, cam_T_model, dofs, search_half, mask)
 
     def _project_points(self, kin, pts: list[TrackedSurfacePoint]):
         part = np.array([p.part for p in pts], dtype=int)
@@ -682,19 +594,6 @@ class Tracker:
                 full[slot] = out[j]
             return full
         return out
-
-    def _band(self, mask: np.ndarray) -> np.ndarray:
-        """The person mask's boundary band (computed once per mask)."""
-        if self._band_cache is None or self._band_cache[0] is not mask:
-            self._band_cache = (mask, self.silhouette.boundary_band(mask))
-        return self._band_cache[1]
-
-    def _mask_image(self, mask: np.ndarray) -> np.ndarray:
-        """The person mask as a grey image (0 background, 255 person; computed once per mask)."""
-        if self._mask_image_cache is None or self._mask_image_cache[0] is not mask:
-            img = np.clip(np.asarray(mask, np.float32) * 255.0 + 0.5, 0, 255).astype(np.uint8)
-            self._mask_image_cache = (mask, img)
-        return self._mask_image_cache[1]
 
     def _edge_sigmas(self, edge_matches) -> np.ndarray:
         """Each limb match's pixel sigma (its own, else the config's), shape (n,)."""
@@ -976,7 +875,6 @@ class Tracker:
         """Remember this frame's person mask (None without one)."""
         mask = None if detection is None else getattr(detection, "mask", None)
         self._person_mask = mask
-        self._band_cache = None
         return mask
 
     def _informed(self, state: FrameState, why: list[str]) -> bool:
