@@ -9,9 +9,11 @@ cached: monotrack.clips). Steps, each cached in ``--work``:
 2. The subject's thigh and shank: the right hip, knee and ankle triangulated from cam01 + cam02
    (cam02 runs 1.1 frames after cam01: its detections are interpolated), median lengths over the
    frames — the "tape measure" of a lab. The shipped leg is scaled to them.
-3. cam04 (7.4 frames after cam01): the first pose from the keypoints of ``--start``
+3. cam04 alone: the first pose from the keypoints of ``--start``
    (:func:`monotrack.init.init_from_keypoints`), then ``track_video`` with the detections.
-4. The issue's criteria: the fraction of frames ``tracked``; on every tracked frame the largest
+4. The issue's criteria: the fraction of frames ``tracked``; the tracking's speed over the
+   detector's alone on the same frames, both measured in this run (decoding included; the
+   tracking with its overlay unless ``--no-overlay``); on every tracked frame the largest
    distance between the projected hip / knee / ankle and the detector's in cam04; the tracked
    3D leg moved into the world frame and projected into **cam01** (a view the tracker never saw,
    at the frame ``OFFSET["cam04"]`` before), against cam01's detections of the knee and ankle
@@ -95,7 +97,7 @@ def keypoints_at(track: DetectionTrack, names, frame: float, min_conf: float = 0
     a = frame - f0
     idx = [list(track.names).index(n) for n in names]
     out = []
-    for f in (f0, f0 + 1):
+    for f in ((f0,) if a == 0 else (f0, f0 + 1)):
         if not 0 <= f < len(track):
             return None
         i = track.position(f)
@@ -103,7 +105,7 @@ def keypoints_at(track: DetectionTrack, names, frame: float, min_conf: float = 0
         if np.isnan(px).any() or np.min(conf) < min_conf:
             return None
         out.append(np.asarray(px, float))
-    return (1 - a) * out[0] + a * out[1]
+    return out[0] if a == 0 else (1 - a) * out[0] + a * out[1]
 
 
 def triangulate(cams, tracks, frames01, max_px: float = 8.0) -> dict:
@@ -174,15 +176,17 @@ def estimate_offset(cams, tracks, cam: str, frames01, offsets=np.arange(-10.0, 1
     c, T = cams[cam]
     legs = {f: two_view_legs(cams, tracks, f) for f in frames01}
     legs = {f: c.project(X @ T[:3, :3].T + T[:3, 3])[0] for f, X in legs.items() if X is not None}
-    med = []
-    for o in offsets:
-        e = []
-        for f, p in legs.items():
+    err = np.full((len(offsets), len(legs)), np.nan)
+    for i, o in enumerate(offsets):
+        for j, (f, p) in enumerate(legs.items()):
             k = keypoints_at(tracks[cam], _BOTH, f + o)
             if k is not None:
-                e.append(min(np.linalg.norm(p - k, axis=1).mean(),
-                             np.linalg.norm(p - k[_SWAP], axis=1).mean()))
-        med.append(np.median(e) if e else np.inf)
+                err[i, j] = min(np.linalg.norm(p - k, axis=1).mean(),
+                                np.linalg.norm(p - k[_SWAP], axis=1).mean())
+    common = np.isfinite(err).all(axis=0)       # the same frames at every offset
+    if not common.any():
+        raise SystemExit(f"{cam}: no frame has keypoints at every offset tried")
+    med = np.median(err[:, common], axis=1)
     i = int(np.argmin(med))
     return float(offsets[i]), float(med[i])
 
@@ -267,6 +271,13 @@ def main(argv=None) -> int:
                           progress=True, overlay=None if args.no_overlay else work / "overlay_cam04.mp4")
     seconds = time.perf_counter() - t0
 
+    # the detector alone on the same frames, in this run (decoding included, as in tracking)
+    t1 = time.perf_counter()
+    with MediaPipePose(model_complexity=1, segmentation=True) as det:
+        detect_video(((i, img) for i, img in video_frames(root / DEMO / "videos" / "cam04.mp4")
+                      if args.start <= i < args.end), det, progress=False)
+    detector_fps = (args.end - args.start) / (time.perf_counter() - t1)
+
     # 4. the criteria
     poses = read_pose_csv(out / "poses.csv", model.dof_names)
     status = np.asarray(poses.extra["status"])
@@ -279,9 +290,9 @@ def main(argv=None) -> int:
     dz, floor = [], []
     for i, f in enumerate(poses.frame):
         ref = reference_in_cam04(cams, tracks, int(f), OFFSET["cam04"])
-        d = tracks["cam04"].detection(int(f))
-        if ref is not None and d is not None:   # a perfect depth: the floor of the cam01 check
-            k = d.pixels[[list(d.names).index(f"right_{j}") for j in JOINTS]]
+        k04 = keypoints_at(tracks["cam04"], [f"right_{j}" for j in JOINTS], float(f))
+        if ref is not None and k04 is not None:  # a perfect depth: the floor of the cam01 check
+            k = k04
             rays = np.c_[cam04.normalized_from_pixels(k), np.ones(3)]
             e = cam01_error(cams, tracks, rays * ref[:, 2:3], float(f), OFFSET["cam04"])
             if e is not None:
@@ -294,10 +305,8 @@ def main(argv=None) -> int:
             dz.append(1000.0 * (P[:, 2] - ref[:, 2]))
         if status[i] != "tracked":
             continue
-        if d is not None:
-            idx = [list(d.names).index(f"right_{j}") for j in JOINTS]
-            err04.append(float(np.max(np.linalg.norm(cam04.project(P)[0] - d.pixels[idx],
-                                                     axis=1))))
+        if k04 is not None:   # confident keypoints only (keypoints_at's 0.5)
+            err04.append(float(np.max(np.linalg.norm(cam04.project(P)[0] - k04, axis=1))))
         e = cam01_error(cams, tracks, P, float(f), OFFSET["cam04"])
         if e is not None:
             err01.append(e)
@@ -323,6 +332,8 @@ def main(argv=None) -> int:
         "depth_error_median_mm": {j: float(np.median(dz[:, i])) if len(dz) else None
                                   for i, j in enumerate(JOINTS)},
         "track_frames_per_second": summary["frames_per_second"], "seconds": seconds,
+        "detector_frames_per_second": detector_fps,
+        "track_over_detector_speed": summary["frames_per_second"] / detector_fps,
         "subject_lengths_m": L,
     }
     print(json.dumps(fig, indent=2))
@@ -334,7 +345,9 @@ def main(argv=None) -> int:
           "two-view reference, median mm) hip / knee / ankle: "
           + " / ".join(f"{v:+.0f}" for v in fig["depth_error_median_mm"].values())
           + f"; cam04 offset estimated and used {est_offset:+.1f} frames ({est_px:.0f} px; the "
-          f"issue's {ISSUE_OFFSET_CAM04:+.1f})")
+          f"issue's {ISSUE_OFFSET_CAM04:+.1f}); speed: tracking {fig['track_frames_per_second']:.1f}"
+          f" frames/s, the detector alone {detector_fps:.1f} in this run (ratio "
+          f"{fig['track_over_detector_speed']:.2f}; target >= 1)")
     if args.json:
         Path(args.json).write_text(json.dumps(fig, indent=2) + "\n")
     return 0

@@ -257,8 +257,8 @@ def _tilts(model, pose, q, sigma=0.25, shift=0.0):
         la, lb = model.landmarks[a], model.landmarks[b]
         A = model.transform_points(la.part, np.asarray(la.point, float)[None], pose, q)[0]
         B = model.transform_points(lb.part, np.asarray(lb.point, float)[None], pose, q)[0]
-        d, m = B - A, (A + B) / 2
-        t = float(d @ m / (np.linalg.norm(d) * np.linalg.norm(m)))
+        d = B - A
+        t = float(d[2] / np.linalg.norm(d))
         out.append(SegmentTilt(a, la.part, np.asarray(la.point, float), b, lb.part,
                                np.asarray(lb.point, float), float(np.clip(t + shift, -1, 1)),
                                sigma))
@@ -405,3 +405,26 @@ def test_keypoints_and_tilts_in_one_factor_equal_the_two_factors(leg_model, loss
     # tilts alone (no keypoint above its confidence) still make a factor
     (only,) = keypoint_factors(leg_model, CAMERA_DIST, [], X, Q, loss=loss, tilts=tilts)
     np.testing.assert_allclose(only.unwhitenedError(v), tf.unwhitenedError(v), atol=1e-12)
+
+
+def test_the_tilt_is_measured_along_the_optical_axis(leg_model):
+    """A segment's tilt is its component along the optical axis, in the camera frame, where
+    the detector's 3D keypoints are taken (MediaPipe's world axes are the camera's): the same
+    wherever the leg is in the image, equal to ``tilt_from_world`` of its camera-frame ends
+    (also far off-axis, where the tilt along the viewing ray would differ)."""
+    from monotrack.solve import segment_tilts, tilt_from_world
+
+    q = np.array([0.6, 0.0, 0.0])
+    base = leg_scenario_pose()
+    for shift in ([0.0, 0.0, 0.0], [1.2, -0.6, 0.0]):   # centred, then far off-axis
+        pose = gtsam.Pose3(base.rotation(), base.translation() + np.array(shift))
+        tilts = _tilts(leg_model, pose, q)
+        t = segment_tilts(leg_model, tilts, pose, q)
+        for ti, tm in zip(tilts, t):
+            A = leg_model.transform_points(ti.part_a, ti.point_a[None], pose, q)[0]
+            B = leg_model.transform_points(ti.part_b, ti.point_b[None], pose, q)[0]
+            assert tilt_from_world(A, B) == pytest.approx(tm, abs=1e-12)
+            m = (A + B) / 2
+            ray = float((B - A) @ m / (np.linalg.norm(B - A) * np.linalg.norm(m)))
+        if shift[0]:
+            assert abs(ray - t[-1]) > 0.05    # the viewing-ray tilt is another quantity there

@@ -418,7 +418,8 @@ def test_limb_sigmas_survive_the_matches_file(clip, tmp_path):
 
 
 def _with_world(model, det, pose, dofs, rng, noise_m):
-    """The detection with a 3D estimate of its leg keypoints (truth + noise, camera frame)."""
+    """The detection with a 3D estimate of its leg keypoints (truth + noise, camera-aligned
+    axes as MediaPipe's world landmarks, any origin)."""
     names = list(det.names)
     W = np.full((len(names), 3), np.nan)
     for lm, kp in JOINTS.items():

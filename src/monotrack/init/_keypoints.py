@@ -12,8 +12,11 @@ its DOFs against their limits, and, with a person mask, the fraction of the rend
 (:class:`KeypointInit`); the caller refuses or warns, never writes silently.
 
 What this cannot know: a single image of three points leaves the leg's depth to the length
-prior and a front/back mirror ambiguity of the thigh's tilt; the limbs of the first frame and
-the tracking that follows settle what they can, and the rest shows in the covariances.
+prior and a front/back mirror ambiguity of each segment's tilt. A detector that estimates its
+keypoints in 3D (MediaPipe's world landmarks) gives the tilts (:class:`monotrack.solve.SegmentTilt`,
+with the tracker's ``keypoint_tilt_sigma``), which decide the mirror and, with the lengths, the
+depth; without them the limbs of the first frame and the tracking that follows settle what
+they can, and the rest shows in the covariances.
 """
 
 from __future__ import annotations

@@ -352,9 +352,13 @@ class SegmentTilt:
     A 2D detector that also estimates each joint in 3D (MediaPipe's world landmarks) says
     which of a segment's ends is nearer the camera — what its image cannot say (a segment seen
     in one view has a front/back mirror twin; docs/real_clips.md). Only the scale-free part is
-    used: the **tilt** ``t = (d · r) / |d|``, ``d`` the segment from landmark ``a`` to ``b`` and
-    ``r`` the unit viewing ray of its midpoint (``t > 0``: ``b`` farther than ``a``; ``t`` is the
-    sine of the segment's angle out of the plane facing the camera).
+    used: the **tilt** ``t = d_z / |d|``, ``d`` the segment from landmark ``a`` to ``b`` in the
+    camera frame (``t > 0``: ``b`` farther than ``a``; ``t`` is the sine of the segment's angle
+    out of the image plane). The detector's 3D keypoints are taken in camera-aligned axes (z
+    along the optical axis): against two calibrated views of the Pose2Sim demo (three views,
+    both legs, 916 segments; ``benchmarks/tilt_noise.py``), MediaPipe's tilts fit this
+    convention (bias −0.02, RMS 0.21) slightly better than the tilt along each segment's
+    viewing ray (−0.04, 0.22) or along the ray to the hips (+0.05, 0.22).
 
     Attributes
     ----------
@@ -366,8 +370,8 @@ class SegmentTilt:
     tilt : float
         The detector's tilt, in [-1, 1].
     sigma : float
-        Its standard deviation (unitless; MediaPipe's against two calibrated views of the
-        Pose2Sim demo: 0.26 for the thigh, 0.20 for the shank).
+        Its standard deviation (unitless; MediaPipe's RMS against two calibrated views of the
+        Pose2Sim demo: 0.23 for the thigh, 0.19 for the shank, ``benchmarks/tilt_noise.py``).
     """
 
     name_a: str
@@ -416,21 +420,17 @@ def _tilts_from_points(A, Ja, B, Jb, jacobian: bool):
     """Tilts (n,) of segments with camera-frame ends ``A``, ``B`` (n, 3) of Jacobians ``Ja``,
     ``Jb`` (n, 3, d), and the tilts' Jacobian (n, d) (or None)."""
     d = B - A
-    m = 0.5 * (A + B)
     nd = np.linalg.norm(d, axis=1)
-    nm = np.linalg.norm(m, axis=1)
     nd_safe = np.where(nd > 1e-12, nd, 1.0)
-    r = m / np.where(nm > 1e-12, nm, 1.0)[:, None]
     u = d / nd_safe[:, None]
-    t = np.einsum("ni,ni->n", u, r)
+    t = u[:, 2]
     if not jacobian:
         return t, None
-    # dt = (r - t u) / |d| . dd + (I - r rᵀ) u / |m| . dm,  dd = dB - dA,  dm = (dA + dB) / 2
-    g_d = (r - t[:, None] * u) / nd_safe[:, None]
-    g_m = (u - np.einsum("ni,ni->n", r, u)[:, None] * r) / np.where(nm > 1e-12, nm, 1.0)[:, None]
-    H = (np.einsum("ni,nik->nk", g_d, Jb - Ja)
-         + 0.5 * np.einsum("ni,nik->nk", g_m, Ja + Jb))
-    return t, H
+    # dt = (e_z - t u) / |d| . dd,  dd = dB - dA
+    g = -t[:, None] * u
+    g[:, 2] += 1.0
+    g /= nd_safe[:, None]
+    return t, np.einsum("ni,nik->nk", g, Jb - Ja)
 
 
 def _robust_scalar(loss: str | None, k: float, e: np.ndarray, H: np.ndarray | None):

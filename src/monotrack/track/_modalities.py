@@ -344,6 +344,9 @@ class LimbModality:
         mask itself (``limb_source``): those carry ``mask_sigma_px`` (EdgeMatch.sigma_px)."""
         c = self.config
         H, W = image.shape
+        if mask is not None and np.shape(mask) != (H, W):
+            raise InputError(f"expected a person mask of the image's shape {(H, W)}, got "
+                             f"{np.shape(mask)}", field="mask")
         segs_all, owner, ends, offsets = [], [], [], []
         for i, name in enumerate(self.model.part_names):
             G = kin.cam_T_parts[i]
@@ -427,10 +430,12 @@ class LimbModality:
         kin = self.model.kinematics(cam_T_model, dofs)
         depth = render(self.model, self.camera, cam_T_model, dofs, kinematics=kin).depth
         widen = 1.0 if search_half is None else search_half / self.config.limb_search_half
-        if mask is not None and np.shape(mask) != np.shape(image)[:2]:
-            raise InputError(f"expected a mask of the image's shape {np.shape(image)[:2]}, got "
-                             f"{np.shape(mask)}", field="mask")
         return self.matches(image, kin, depth, widen, mask)[0]
+
+    def forget_mask(self) -> None:
+        """Drop the cached band and mask image (a new frame: its mask may reuse a buffer)."""
+        self._band_cache = None
+        self._mask_image_cache = None
 
     def _band(self, mask: np.ndarray) -> np.ndarray:
         """The person mask's boundary band (computed once per mask)."""

@@ -108,6 +108,14 @@ def save_matches(path: Path, model: ArticulatedModel, points: list[PointMatch],
              edge_pixel=np.array([[m.pixel_a, m.pixel_b] for m in edges]).reshape(-1, 2, 2))
 
 
+def _floats(a, path, field: str) -> np.ndarray:
+    """A stored array as float64, or InputError naming the file and field."""
+    try:
+        return np.asarray(a, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"expected numbers, got {np.asarray(a).dtype}", path, field) from None
+
+
 def load_frame_keypoints(path: Path, model: ArticulatedModel) -> list:
     """The keypoint matches :func:`save_matches` stored (empty when there are none)."""
     from monotrack.solve import KeypointMatch
@@ -118,17 +126,22 @@ def load_frame_keypoints(path: Path, model: ArticulatedModel) -> list:
             return []
         names = model.part_names
         n_kp = len(d["keypoint_name"])
-        world = (np.asarray(d["keypoint_world"], float) if "keypoint_world" in d.files
-                 else np.full((n_kp, 3), np.nan))
-        if world.shape != (n_kp, 3) or np.isinf(world).any():
-            raise InputError(f"expected ({n_kp}, 3) finite or NaN values, got shape "
-                             f"{world.shape}", path, "keypoint_world")
+        world = (_floats(d["keypoint_world"], path, "keypoint_world")
+                 if "keypoint_world" in d.files else np.full((n_kp, 3), np.nan))
+        if world.shape != (n_kp, 3):
+            raise InputError(f"expected shape ({n_kp}, 3), got {world.shape}", path,
+                             "keypoint_world")
+        if np.isinf(world).any():
+            raise InputError("expected finite values or NaN, got an infinite one", path,
+                             "keypoint_world")
         out = [KeypointMatch(str(n), names[int(p)], np.asarray(m, float), np.asarray(px, float),
                              float(sg), w if np.isfinite(w).all() else None)
                for n, p, m, px, sg, w in zip(d["keypoint_name"], d["keypoint_part"],
                                              d["keypoint_model"], d["keypoint_pixel"],
                                              d["keypoint_sigma"], world)]
-    except (OSError, KeyError, ValueError, IndexError) as exc:
+    except InputError:
+        raise
+    except (OSError, KeyError, ValueError, IndexError, TypeError) as exc:
         raise InputError(f"cannot read stored keypoints ({exc})", path) from None
     return out
 
@@ -150,11 +163,15 @@ def load_frame_matches(path: Path, model: ArticulatedModel
         names = model.part_names
         pts = [PointMatch(names[p], m, px) for p, m, px in
                zip(d["point_part"], d["point_model"], d["point_pixel"])]
-        es = (d["edge_sigma"] if "edge_sigma" in d.files
+        es = (_floats(d["edge_sigma"], path, "edge_sigma") if "edge_sigma" in d.files
               else np.full(len(d["edge_part"]), np.nan))
-        if np.shape(es) != (len(d["edge_part"]),) or np.any(np.asarray(es) <= 0):
-            raise InputError(f"expected one positive sigma (or NaN) per limb, got {es!r}",
-                             path, "edge_sigma")
+        if es.shape != (len(d["edge_part"]),):
+            raise InputError(f"expected one sigma per limb ({len(d['edge_part'])}), got shape "
+                             f"{es.shape}", path, "edge_sigma")
+        bad = ~np.isnan(es) & ~(np.isfinite(es) & (es > 0))
+        if bad.any():
+            raise InputError(f"expected positive finite sigmas (pixels) or NaN, got "
+                             f"{es[bad][0]!r}", path, "edge_sigma")
         edges = [EdgeMatch(names[p], m[0], m[1], px[0], px[1],
                            None if not np.isfinite(s) else float(s)) for p, m, px, s in
                  zip(d["edge_part"], d["edge_model"], d["edge_pixel"], es)]
@@ -162,7 +179,9 @@ def load_frame_matches(path: Path, model: ArticulatedModel
         if "point_id" in d:
             tracks = (np.asarray(d["point_id"], np.int64), np.asarray(d["point_born"], np.int64),
                       np.asarray(d["point_normal"], float))
-    except (OSError, KeyError, ValueError, IndexError) as exc:
+    except InputError:
+        raise
+    except (OSError, KeyError, ValueError, IndexError, TypeError) as exc:
         raise InputError(f"cannot read stored matches ({exc})", path) from None
     if tracks is not None:
         n = len(pts)

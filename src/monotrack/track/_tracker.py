@@ -180,8 +180,8 @@ class TrackerConfig:
         front/back mirror twin project alike — and, with the segment lengths, the depth.
     keypoint_tilt_sigma : float
         Its standard deviation (the sine of the segment's angle out of the image plane).
-        MediaPipe against two calibrated views of the Pose2Sim demo: RMS 0.26 thigh, 0.20
-        shank. On the Sports2D walker (a side view) 0.25 and 0.4 over-trusted it (the knee
+        MediaPipe against two calibrated views of the Pose2Sim demo: RMS 0.23 thigh, 0.19
+        shank (``benchmarks/tilt_noise.py``). On the Sports2D walker (a side view) 0.25 and 0.4 over-trusted it (the knee
         hyperextended, 20 % of frames tracked), 0.6 did not and was better than no tilts on
         both clips: 0.6 (docs/tracker.md, "Real video").
     limb_polarity : {"auto", "dark-body", "any"}
@@ -875,6 +875,7 @@ class Tracker:
         """Remember this frame's person mask (None without one)."""
         mask = None if detection is None else getattr(detection, "mask", None)
         self._person_mask = mask
+        self.limbs.forget_mask()
         return mask
 
     def _informed(self, state: FrameState, why: list[str]) -> bool:
