@@ -410,11 +410,12 @@ def test_limb_sigmas_survive_the_matches_file(clip, tmp_path):
     assert [m.sigma_px for m in back] == [m.sigma_px for m in em]
     with np.load(tmp_path / "m.npz") as z:
         bad = dict(z)
-    bad["edge_sigma"] = -bad["edge_sigma"]
-    np.savez(tmp_path / "bad.npz", **bad)
-    with pytest.raises(InputError, match="edge_sigma") as e:
-        load_frame_matches(tmp_path / "bad.npz", model)
-    assert "bad.npz" in str(e.value)
+    for value in (-bad["edge_sigma"], np.full(len(em), np.inf), np.array(["a"] * len(em)),
+                  bad["edge_sigma"][:-1]):
+        np.savez(tmp_path / "bad.npz", **{**bad, "edge_sigma": value})
+        with pytest.raises(InputError) as e:
+            load_frame_matches(tmp_path / "bad.npz", model)
+        assert e.value.field == "edge_sigma" and "bad.npz" in str(e.value)
 
 
 def _with_world(model, det, pose, dofs, rng, noise_m):
