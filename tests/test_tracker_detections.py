@@ -458,3 +458,26 @@ def test_detector_3d_keypoints_keep_the_depth(clip, seed):
         err[world] = np.abs(np.array([r.state.pose.translation()[2] for r in res]) - zt)
     assert err[True].max() < 0.10
     assert np.median(err[True]) < np.median(err[False])
+
+
+def test_a_keypoint_reinitialisation_can_keep_its_uncertainty(clip):
+    """After 14 frames without a detection the leg is re-found from keypoints; with
+    ``reinit_keeps_uncertainty`` that frame's position is known no better than the prediction
+    knew it, without it it carries ``reinit_sigma`` (2 cm)."""
+    d, model, camera, truth, frames = clip
+    dets = _truth_detections(model, camera, truth, noise=1.0, with_mask=False)
+    flat = [np.full_like(frames[0], 128)] * len(frames)
+    for k in range(10, 24):
+        dets[k] = None
+    init = read_init(d / "init.json", model.dof_names)
+    sd = {}
+    for keep in (False, True):
+        tr = Tracker(model, camera, 60.0, TrackerConfig(reinit_keeps_uncertainty=keep))
+        res = tr.run(list(enumerate(flat)), init.cam_T_model, init.dofs,
+                     detections=lambda k: dets[k])
+        back = next(r for r in res[24:] if r.n_keypoints)
+        R = back.state.pose.rotation().matrix()
+        sd[keep] = float(np.sqrt(np.linalg.eigvalsh(
+            R @ back.state.covariance[3:6, 3:6] @ R.T).max()))
+    assert sd[False] < 0.025          # reinit_sigma (2 cm) and the keypoints
+    assert sd[True] > 1.5 * sd[False]  # the prediction's, grown over the gap

@@ -154,6 +154,14 @@ class TrackerConfig:
     reinit_search_factor : float
         The limb search of a re-initialisation is this many times the usual one (the body
         moved while it was not measured).
+    reinit_keeps_uncertainty : bool
+        A re-initialisation from keypoints starts with the prediction's position uncertainty
+        (at least ``reinit_sigma``'s) instead of ``reinit_sigma`` alone (2 cm): honest, since
+        the keypoints re-place the leg in the image but not its depth. Off by default for
+        now: measured, it takes the Sports2D walker from 46 % to 14 % of frames ``tracked``
+        and the Pose2Sim fault recoveries from 1-2 to 11-25 frames, i.e. most frames tracked
+        after a re-initialisation owe that status to the 2 cm prior (docs/tracker.md, "Known
+        optimism").
     side : {"right", "left"}
         Which leg of a detected person the model is (picks the detector's keypoints).
     keypoint_sigma_rel : float
@@ -257,6 +265,7 @@ class TrackerConfig:
     reinit_after: int = 3
     reinit_sigma: tuple[float, float, float] = (3.0, 0.02, 5.0)
     reinit_search_factor: float = 3.0
+    reinit_keeps_uncertainty: bool = False
     side: str = "right"
     keypoint_sigma_rel: float = 0.005
     keypoint_min_sigma_px: float = 2.0
@@ -316,7 +325,7 @@ class TrackerConfig:
             if getattr(self, name) not in allowed:
                 raise InputError(f"expected one of {', '.join(allowed)}, got "
                                  f"{getattr(self, name)!r}", field=name)
-        for name in ("limb_outline_correction", "keypoint_tilts"):
+        for name in ("limb_outline_correction", "keypoint_tilts", "reinit_keeps_uncertainty"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise InputError(f"expected True or False, got {getattr(self, name)!r}",
                                  field=name)
@@ -1138,7 +1147,13 @@ class Tracker:
                 dofs0 = np.clip(dofs0, *self._limits)
             start_pose, start_dofs = self._anchor(
                 frame, FrameState(good.pose, dofs0, None, P), kp)
-        r = self.initialize(frame, image, start_pose, start_dofs, sigma=c.reinit_sigma,
+        sigma = c.reinit_sigma
+        if kp and c.reinit_keeps_uncertainty:
+            # the keypoints re-place the leg, but its position is not known better than the
+            # prediction knew it (else a re-initialised frame looks known to reinit_sigma)
+            pos = float(np.sqrt(max(np.linalg.eigvalsh(P[3:6, 3:6]).max(), 0.0)))
+            sigma = (sigma[0], max(sigma[1], pos), sigma[2])
+        r = self.initialize(frame, image, start_pose, start_dofs, sigma=sigma,
                             search_factor=c.reinit_search_factor, detection=detection)
         limbs_ok = (r.n_limbs >= c.min_observations and r.rms_px <= c.max_rms_px
                     and r.n_limbs >= 2 * c.min_match_fraction * max(r.n_limbs_tried, 1))
