@@ -40,13 +40,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _real import tracker_config  # noqa: E402
+from _real import cached_detections, common_arguments, tracker_config  # noqa: E402
 from real_pose2sim import DEMO, JOINTS, cameras, detections, triangulate  # noqa: E402
 
 from monotrack.clips import clip_dir  # noqa: E402
 from monotrack.datasets import shipped_model_path  # noqa: E402
-from monotrack.detect import MediaPipePose, detect_video, load_detections, \
-    save_detections  # noqa: E402
 from monotrack.init import init_from_keypoints  # noqa: E402
 from monotrack.io import InitialPose, read_pose_csv  # noqa: E402
 from monotrack.model import load_model, scale_leg  # noqa: E402
@@ -107,19 +105,8 @@ def folder_frames(folder: Path, n: int):
 
 
 def case_detections(case_dir: Path, n: int):
-    out = case_dir / "detections.npz"
-    if out.exists():
-        cached = load_detections(out)
-        if cached.world is not None:     # written before the 3D keypoints were stored: redo
-            return cached
-    t0 = time.perf_counter()
-    with MediaPipePose(model_complexity=1, segmentation=True) as det:
-        track = detect_video(folder_frames(case_dir / "frames", n), det, progress=False,
-                             total=n)
-    print(f"{case_dir.name}: detector {n / (time.perf_counter() - t0):.1f} frames/s",
-          flush=True)
-    save_detections(out, track)
-    return track
+    return cached_detections(case_dir / "detections.npz", folder_frames(case_dir / "frames", n),
+                             case_dir.name, progress=False, total=n)
 
 
 def joint_pixels(model, cam, poses, i) -> np.ndarray:
@@ -211,17 +198,11 @@ def log_excerpt(path: Path, lo: int, hi: int) -> list[str]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--work", default="/tmp/monotrack_faults")
-    ap.add_argument("--start", type=int, default=30)
-    ap.add_argument("--end", type=int, default=100)
+    common_arguments(ap, "/tmp/monotrack_faults", 30, 100)
     ap.add_argument("--seed", type=int, default=0, help="noise frames' generator")
     ap.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
-    ap.add_argument("--json", help="write the figures here")
-    ap.add_argument("--working-width", type=int, help="track at this width (pixels)")
     ap.add_argument("--log-excerpt", action="store_true",
                     help="print tracking.log's lines around each fault")
-    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                    help="a TrackerConfig setting (repeatable)")
     args = ap.parse_args(argv)
     command = "python benchmarks/real_faults.py " + " ".join(shlex.quote(a) for a in
                                                              (argv or sys.argv[1:]))

@@ -43,11 +43,10 @@ import numpy as np
 
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _real import tracker_config, video_frames  # noqa: E402
+from _real import cached_detections, common_arguments, tracker_config, video_frames  # noqa: E402
 from monotrack.camera import adapt_to_video, load_qualisys
 from monotrack.clips import clip_dir
-from monotrack.detect import DetectionTrack, MediaPipePose, detect_video, load_detections, \
-    save_detections
+from monotrack.detect import DetectionTrack, MediaPipePose, detect_video
 from monotrack.init import init_from_keypoints
 from monotrack.io import InitialPose, read_pose_csv
 from monotrack.model import leg_lengths, load_model, save_model, scale_leg
@@ -64,19 +63,9 @@ JOINTS = ("hip", "knee", "ankle")
 
 
 def detections(root: Path, cam: str, work: Path) -> DetectionTrack:
-    out = work / f"detections_{cam}.npz"
-    if out.exists():
-        cached = load_detections(out)
-        if cached.world is not None:     # written before the 3D keypoints were stored: redo
-            return cached
-    t0 = time.perf_counter()
-    with MediaPipePose(model_complexity=1, segmentation=True) as det:
-        track = detect_video(video_frames(root / DEMO / "videos" / f"{cam}.mp4"), det,
+    return cached_detections(work / f"detections_{cam}.npz",
+                             video_frames(root / DEMO / "videos" / f"{cam}.mp4"), cam,
                              progress=True)
-    print(f"{cam}: detector {len(track) / (time.perf_counter() - t0):.1f} frames/s "
-          "(decoding included)")
-    save_detections(out, track)
-    return track
 
 
 def cameras(root: Path) -> dict:
@@ -211,7 +200,7 @@ def cam01_error(cams, tracks, P_cam04: np.ndarray, f04: float, offset: float):
     """Largest distance in cam01 between a cam04-frame knee and ankle ``P_cam04[1:]`` and cam01's
     detected knee and ankle (the nearer of its two legs: MediaPipe labels them inconsistently
     between views), pixels; None when cam01 misses them."""
-    (c1, T1), (c4, T4) = cams["cam01"], cams["cam04"]
+    (c1, T1), T4 = cams["cam01"], cams["cam04"][1]
     w_T_c4 = np.linalg.inv(T4)
     Pw = P_cam04 @ w_T_c4[:3, :3].T + w_T_c4[:3, 3]
     p01 = c1.project(Pw[1:] @ T1[:3, :3].T + T1[:3, 3])[0]
@@ -225,15 +214,9 @@ def cam01_error(cams, tracks, P_cam04: np.ndarray, f04: float, offset: float):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--work", default="/tmp/monotrack_pose2sim")
-    ap.add_argument("--start", type=int, default=30)
-    ap.add_argument("--end", type=int, default=100)
-    ap.add_argument("--json", help="write the figures here")
-    ap.add_argument("--working-width", type=int, help="track at this width (pixels)")
+    common_arguments(ap, "/tmp/monotrack_pose2sim", 30, 100)
     ap.add_argument("--no-overlay", action="store_true",
                     help="no overlay video (its drawing and encoding are not counted then)")
-    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                    help="a TrackerConfig setting (repeatable), e.g. --set keypoint_sigma_rel=0.005")
     args = ap.parse_args(argv)
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)

@@ -53,12 +53,11 @@ import numpy as np
 
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _real import tracker_config, video_frames  # noqa: E402
+from _real import cached_detections, common_arguments, tracker_config, video_frames  # noqa: E402
 from monotrack.camera import Camera
 from monotrack.clips import clip_dir
 from monotrack.datasets import shipped_model_path
-from monotrack.detect import DetectionTrack, MediaPipePose, detect_video, load_detections, \
-    save_detections
+from monotrack.detect import DetectionTrack
 from monotrack.init import init_from_keypoints
 from monotrack.io import InitialPose, read_pose_csv
 from monotrack.model import leg_lengths, leg_lengths_from_height, load_model, save_model, \
@@ -75,20 +74,9 @@ JOINTS = ("hip", "knee", "ankle")
 
 
 def detections(video: Path, work: Path) -> DetectionTrack:
-    out = work / "detections.npz"
-    if out.exists():
-        cached = load_detections(out)
-        if cached.world is not None:     # written before the 3D keypoints were stored: redo
-            return cached
-    t0 = time.perf_counter()
-    with MediaPipePose(model_complexity=1, segmentation=True) as det:
-        track = detect_video(video_frames(video), det, progress=True, box=WALKER_BOX,
-                             box_frame=BOX_FRAME)
-    n = int(np.sum(track.frames >= BOX_FRAME))
-    print(f"detector with the box: {n / (time.perf_counter() - t0):.1f} frames/s (decoding "
-          "included)")
-    save_detections(out, track)
-    return track
+    return cached_detections(work / "detections.npz", video_frames(video),
+                             "with the box", lambda t: int(np.sum(t.frames >= BOX_FRAME)),
+                             progress=True, box=WALKER_BOX, box_frame=BOX_FRAME)
 
 
 def nominal_camera(width: int, height: int, fov_deg: float) -> Camera:
@@ -120,16 +108,10 @@ def peaks(x: np.ndarray, distance: int, floor: float) -> list[int]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--work", default="/tmp/monotrack_sports2d")
-    ap.add_argument("--start", type=int, default=60)
-    ap.add_argument("--end", type=int, default=185)
+    common_arguments(ap, "/tmp/monotrack_sports2d", 60, 185)
     ap.add_argument("--side", choices=("left", "right"), default="left")
     ap.add_argument("--fov", type=float, default=65.0, help="horizontal field of view (deg)")
     ap.add_argument("--height", type=float, default=1.65, help="the subject's height (m)")
-    ap.add_argument("--working-width", type=int, help="track_video's working_width")
-    ap.add_argument("--json", help="write the figures here")
-    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                    help="a TrackerConfig setting (repeatable)")
     args = ap.parse_args(argv)
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)

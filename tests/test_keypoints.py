@@ -44,6 +44,21 @@ def _values(pose, q, offset=None):
     return v
 
 
+def _factor_central_differences(f, pose, q, off=None, h=1e-6):
+    """A factor's Jacobian by central differences on the manifold: the pose retracted by
+    ``±h e_i``, the DOFs (then the offset vector, if any) moved by ``±h``."""
+    n = 6 + len(q) + (0 if off is None else 3)
+    cols = []
+    for i in range(n):
+        d = np.zeros(n)
+        d[i] = h
+        es = [f.unwhitenedError(_values(pose.retract(s_ * d[:6]), q + s_ * d[6:6 + len(q)],
+                                        None if off is None else off + s_ * d[6 + len(q):]))
+              for s_ in (1, -1)]
+        cols.append((es[0] - es[1]) / (2 * h))
+    return np.stack(cols, axis=1)
+
+
 @pytest.mark.parametrize("camera", [CAMERA, CAMERA_DIST], ids=["pinhole", "distorted"])
 def test_camera_projection_jacobian_matches_central_differences(camera, rng):
     P = np.column_stack([rng.uniform(-0.4, 0.4, (20, 2)), rng.uniform(1.5, 3.0, 20)])
@@ -83,17 +98,7 @@ def test_keypoint_jacobians_match_central_differences_on_the_manifold(leg_model,
         r = np.linalg.norm(keypoint_residuals_px(leg_model, camera, ms, pose, q), axis=1) / 2.0
         assert (r > 2.5).any()
     A, b = f.linearize(values).jacobian()
-    h = 1e-6
-    n = 6 + len(q) + (3 if with_offset else 0)
-    cols = []
-    for i in range(n):
-        d = np.zeros(n)
-        d[i] = h
-        es = [f.unwhitenedError(_values(pose.retract(s_ * d[:6]), q + s_ * d[6:9],
-                                        None if off is None else off + s_ * d[9:]))
-              for s_ in (1, -1)]
-        cols.append((es[0] - es[1]) / (2 * h))
-    Hn = np.stack(cols, axis=1)
+    Hn = _factor_central_differences(f, pose, q, off)
     np.testing.assert_allclose(A, Hn, rtol=0, atol=TOL["jacobian_abs"] * np.abs(Hn).max())
     np.testing.assert_allclose(-b, e0, rtol=0, atol=1e-9)
 
@@ -284,15 +289,7 @@ def test_tilt_jacobians_match_central_differences_on_the_manifold(leg_model, los
     if loss is not None:
         assert np.abs(e0).max() > 1.0 and np.abs(e0).min() < 2.0
     A, b = f.linearize(values).jacobian()
-    h = 1e-6
-    cols = []
-    for i in range(6 + len(q)):
-        d = np.zeros(6 + len(q))
-        d[i] = h
-        es = [f.unwhitenedError(_values(pose.retract(s_ * d[:6]), q + s_ * d[6:]))
-              for s_ in (1, -1)]
-        cols.append((es[0] - es[1]) / (2 * h))
-    Hn = np.stack(cols, axis=1)
+    Hn = _factor_central_differences(f, pose, q)
     np.testing.assert_allclose(A, Hn, rtol=0, atol=TOL["jacobian_abs"] * np.abs(Hn).max())
     np.testing.assert_allclose(-b, e0, rtol=0, atol=1e-9)
     if loss is not None:  # 0.5 e'² is GTSAM's own loss of the whitened tilt error
@@ -390,17 +387,7 @@ def test_keypoints_and_tilts_in_one_factor_equal_the_two_factors(leg_model, loss
     np.testing.assert_allclose(both.unwhitenedError(v),
                                np.r_[kp.unwhitenedError(v), tf.unwhitenedError(v)], atol=1e-12)
     A, b = both.linearize(v).jacobian()
-    n = 6 + len(q) + (3 if with_offset else 0)
-    h = 1e-6
-    cols = []
-    for i in range(n):
-        d = np.zeros(n)
-        d[i] = h
-        es = [both.unwhitenedError(_values(pose.retract(s_ * d[:6]), q + s_ * d[6:9],
-                                           None if off is None else off + s_ * d[9:]))
-              for s_ in (1, -1)]
-        cols.append((es[0] - es[1]) / (2 * h))
-    Hn = np.stack(cols, axis=1)
+    Hn = _factor_central_differences(both, pose, q, off)
     np.testing.assert_allclose(A, Hn, rtol=0, atol=TOL["jacobian_abs"] * np.abs(Hn).max())
     # tilts alone (no keypoint above its confidence) still make a factor
     (only,) = keypoint_factors(leg_model, CAMERA_DIST, [], X, Q, loss=loss, tilts=tilts)

@@ -197,14 +197,21 @@ class Camera:
         pixels : ndarray, shape (n, 2)
         valid : ndarray of bool, shape (n,)
         """
-        P = np.asarray(points_cam, dtype=float).reshape(-1, 3)
+        pixels, valid, _ = self._project(np.asarray(points_cam, dtype=float).reshape(-1, 3))
+        return pixels, valid
+
+    def _project(self, P: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`project` of (n, 3) floats, also returning the undistorted normalised
+        coordinates ``(x/z, y/z)`` (n, 2) of the points (meaningful where valid)."""
         z = P[:, 2]
         valid = np.isfinite(P).all(axis=1) & (z > 1e-9)
         pixels = np.full((P.shape[0], 2), np.nan)
+        xy_all = np.full((P.shape[0], 2), np.nan)
         if valid.any():
             Pv = P[valid]
             with np.errstate(over="ignore", invalid="ignore"):  # absurd points: inf, not a raise
                 xy = Pv[:, :2] / Pv[:, 2:3]
+                xy_all[valid] = xy
                 if self._r2_fold < np.inf:
                     folded = (xy * xy).sum(axis=1) >= self._r2_fold
                     xy[folded] = np.nan
@@ -214,7 +221,7 @@ class Camera:
             finite = np.isfinite(pixels).all(axis=1)
             pixels[~finite] = np.nan
             valid &= finite
-        return pixels, valid
+        return pixels, valid, xy_all
 
     def distort_jacobian(self, xy: np.ndarray) -> np.ndarray:
         """d(pixels)/d(undistorted normalised xy), shape (n, 2, 2).
@@ -252,13 +259,12 @@ class Camera:
             ``d(pixels)/d(points_cam)``, pixels per metre; zero where invalid.
         """
         P = np.asarray(points_cam, dtype=float).reshape(-1, 3)
-        pixels, valid = self.project(P)
+        pixels, valid, xy_all = self._project(P)
         J = np.zeros((P.shape[0], 2, 3))
         if valid.any():
-            Pv = P[valid]
-            inv_z = 1.0 / Pv[:, 2]
-            xy = Pv[:, :2] * inv_z[:, None]
-            dxy = np.zeros((Pv.shape[0], 2, 3))           # d(x/z, y/z)/dP
+            inv_z = 1.0 / P[valid, 2]
+            xy = xy_all[valid]
+            dxy = np.zeros((xy.shape[0], 2, 3))           # d(x/z, y/z)/dP
             dxy[:, 0, 0] = inv_z
             dxy[:, 1, 1] = inv_z
             dxy[:, :, 2] = -xy * inv_z[:, None]

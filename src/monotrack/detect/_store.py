@@ -585,15 +585,21 @@ def _validate(a: dict, path: Path) -> DetectionTrack:
     f = len(frames)
     if f and (frames.min() < 0 or (np.diff(frames) <= 0).any()):
         fail("frames", "expected strictly increasing indices >= 0")
+
+    def float_rows(name, arr, shape, axes, together):
+        """A float array of ``shape``, no inf, each last-axis row all NaN or all finite."""
+        if arr.dtype.kind != "f" or arr.shape != shape:
+            fail(name, f"expected float {shape} ({axes}), got {arr.dtype} {arr.shape}")
+        if np.isinf(arr).any():
+            fail(name, "infinite values")
+        nan = np.isnan(arr)
+        if (nan.any(axis=-1) != nan.all(axis=-1)).any():
+            fail(name, together)
+        return nan
+
     pixels = a["pixels"]
-    if pixels.dtype.kind != "f" or pixels.shape != (f, j, 2):
-        fail("pixels", f"expected float ({f}, {j}, 2) (frames, names, uv), got {pixels.dtype} "
-                       f"{pixels.shape}")
-    if np.isinf(pixels).any():
-        fail("pixels", "infinite values")
-    nan = np.isnan(pixels)
-    if (nan[..., 0] != nan[..., 1]).any():
-        fail("pixels", "u and v must be NaN together")
+    nan = float_rows("pixels", pixels, (f, j, 2), "frames, names, uv",
+                     "u and v must be NaN together")
     conf = a["confidence"]
     if conf.dtype.kind != "f" or conf.shape != (f, j):
         fail("confidence", f"expected float ({f}, {j}), got {conf.dtype} {conf.shape}")
@@ -630,28 +636,16 @@ def _validate(a: dict, path: Path) -> DetectionTrack:
         fail("detector", f"expected a string scalar, got {det.dtype} {det.shape}")
     boxes = a.get("boxes")
     if boxes is not None:
-        if boxes.dtype.kind != "f" or boxes.shape != (f, 4):
-            fail("boxes", f"expected float ({f}, 4) (frames, u0 v0 u1 v1), got {boxes.dtype} "
-                          f"{boxes.shape}")
-        if np.isinf(boxes).any():
-            fail("boxes", "infinite values")
-        nan_rows = np.isnan(boxes).any(axis=1)
-        if (~np.isnan(boxes[nan_rows])).any():
-            fail("boxes", "a row must be all NaN or all finite")
+        nan_rows = float_rows("boxes", boxes, (f, 4), "frames, u0 v0 u1 v1",
+                              "a row must be all NaN or all finite").any(axis=1)
         ok = boxes[~nan_rows]
         if (ok[:, 2] < ok[:, 0]).any() or (ok[:, 3] < ok[:, 1]).any():
             fail("boxes", "expected u0 <= u1 and v0 <= v1")
         boxes = boxes.astype(np.float64)
     world = a.get("world")
     if world is not None:
-        if world.dtype.kind != "f" or world.shape != (f, j, 3):
-            fail("world", f"expected float ({f}, {j}, 3) (frames, names, xyz), got "
-                          f"{world.dtype} {world.shape}")
-        if np.isinf(world).any():
-            fail("world", "infinite values")
-        nan = np.isnan(world)
-        if (nan.any(axis=2) != nan.all(axis=2)).any():
-            fail("world", "a keypoint's (x, y, z) must be all NaN or all finite")
+        float_rows("world", world, (f, j, 3), "frames, names, xyz",
+                   "a keypoint's (x, y, z) must be all NaN or all finite")
         world = world.astype(np.float64)
     return DetectionTrack(names, frames.astype(np.int64), pixels.astype(np.float64),
                           conf.astype(np.float64), masks, scale, size, str(det), boxes, world)

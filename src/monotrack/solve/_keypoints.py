@@ -122,6 +122,19 @@ def _check(model: ArticulatedModel, matches: Sequence[KeypointMatch]) -> list[Ke
     return out
 
 
+def _loss_threshold(loss: str | None, threshold: float | None) -> float:
+    """The robust loss's threshold (its default when None; 0 without a loss), checking both."""
+    if loss is not None and loss not in KEYPOINT_LOSSES:
+        raise InputError(f"expected one of {sorted(KEYPOINT_LOSSES)} or None, got {loss!r}",
+                         None, "loss")
+    if threshold is not None and not (isinstance(threshold, (int, float))
+                                      and math.isfinite(threshold) and threshold > 0):
+        raise InputError(f"expected a positive number, got {threshold!r}", None, "threshold")
+    if loss is None:
+        return float(threshold) if threshold is not None else 0.0
+    return float(KEYPOINT_LOSSES[loss][1] if threshold is None else threshold)
+
+
 def _rho(loss: str, k: float, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A robust loss ``rho(r)`` and its derivative at the whitened norms ``r`` (GTSAM's
     mEstimator definitions: Huber, Cauchy, Tukey)."""
@@ -149,7 +162,8 @@ class _KeypointsError:
     keypoint (a Python callback costs tens of microseconds).
     """
 
-    def __init__(self, model: ArticulatedModel, camera: Camera, matches: list[KeypointMatch],
+    def __init__(self, model: ArticulatedModel, camera: Camera | None,
+                 matches: list[KeypointMatch],
                  pose_key: int, dofs_key: int | None, offset_slots: list[int | None],
                  n_offsets: int, loss: str | None, threshold: float,
                  tilts: list | None = None):
@@ -157,7 +171,6 @@ class _KeypointsError:
         self.camera = camera
         tilts = list(tilts or [])
         self.n_tilts = len(tilts)
-        n = len(matches)
         # the tilts' ends go through the same kinematics, after the keypoints' landmarks
         self.parts = np.array([model.part_index(m.part) for m in matches]
                               + [model.part_index(t.part_a) for t in tilts]
@@ -165,7 +178,6 @@ class _KeypointsError:
         self.all_points = np.array([m.point_model for m in matches]
                                    + [t.point_a for t in tilts] + [t.point_b for t in tilts],
                                    float).reshape(-1, 3)
-        self.points = self.all_points[:n]
         self.tilt_target = np.array([t.tilt for t in tilts], float)
         self.tilt_inv_sigma = 1.0 / np.array([t.sigma for t in tilts], float)
         self.pixels = np.array([m.pixel for m in matches], float).reshape(-1, 2)
@@ -175,7 +187,6 @@ class _KeypointsError:
         self.n_offsets = n_offsets
         self.loss, self.k = loss, threshold
         self.n = len(matches)
-        self.dof_n = model.n_dofs
 
     def __call__(self, this: gtsam.CustomFactor, values: gtsam.Values,
                  jacobians: list | None) -> np.ndarray:
@@ -193,7 +204,10 @@ class _KeypointsError:
         P_all, J_all = self.model.points_cam_jacobian(kin, self.parts, P)
         n, m_t = self.n, self.n_tilts
         P_c, J_c = P_all[:n], J_all[:n]
-        pix, valid, J_pix = self.camera.project_jacobian(P_c)
+        if n:
+            pix, valid, J_pix = self.camera.project_jacobian(P_c)
+        else:   # tilts alone (segment_tilt_factors): no camera needed
+            pix, valid, J_pix = np.zeros((0, 2)), np.zeros(0, bool), np.zeros((0, 2, 3))
         e = np.where(valid[:, None], (np.nan_to_num(pix) - self.pixels), BEHIND_CAMERA_ERROR)
         e = e * np.where(valid, self.inv_sigma, 1.0)[:, None]                  # (n, 2)
         if jacobians is not None:
@@ -226,9 +240,9 @@ class _KeypointsError:
             e = a[:, None] * e
         e = e.reshape(-1)
         if jacobians is not None:
-            H = H.reshape(2 * self.n, -1)
+            H = H.reshape(2 * self.n, H.shape[-1])
             if Ho is not None:
-                Ho = Ho.reshape(2 * self.n, -1)
+                Ho = Ho.reshape(2 * self.n, Ho.shape[-1])
         if m_t:   # the segment tilts' rows (no offsets)
             A, B = P_all[n:n + m_t], P_all[n + m_t:]
             t, Ht = _tilts_from_points(A, J_all[n:n + m_t], B, J_all[n + m_t:],
@@ -253,7 +267,7 @@ class _KeypointsError:
         return e
 
 
-def keypoint_factors(model: ArticulatedModel, camera: Camera,
+def keypoint_factors(model: ArticulatedModel, camera: Camera | None,
                      matches: Sequence[KeypointMatch],
                      pose_key: int = gtsam.symbol("x", 0),
                      dofs_key: int | None = gtsam.symbol("q", 0), *,
@@ -271,7 +285,8 @@ def keypoint_factors(model: ArticulatedModel, camera: Camera,
     Parameters
     ----------
     model : ArticulatedModel
-    camera : Camera
+    camera : Camera or None
+        None only without matches (tilts alone).
     matches : sequence of KeypointMatch
     pose_key : int
         Key of the root pose (gtsam.Pose3 ``cam_T_model``).
@@ -293,25 +308,18 @@ def keypoint_factors(model: ArticulatedModel, camera: Camera,
     Returns
     -------
     factors : list of gtsam.CustomFactor
-        One factor (empty without keypoints).
+        One factor (empty without keypoints and tilts).
 
     Raises
     ------
     InputError
-        On a malformed match, an unknown loss or a bad threshold.
+        On a malformed match or tilt, an unknown loss or a bad threshold.
     """
     checked = _check(model, matches)
     tilts = _check_tilts(model, tilts)
-    if loss is not None and loss not in KEYPOINT_LOSSES:
-        raise InputError(f"expected one of {sorted(KEYPOINT_LOSSES)} or None, got {loss!r}",
-                         None, "loss")
-    if threshold is not None and not (isinstance(threshold, (int, float))
-                                      and math.isfinite(threshold) and threshold > 0):
-        raise InputError(f"expected a positive number, got {threshold!r}", None, "threshold")
-    if not checked:
-        return segment_tilt_factors(model, tilts, pose_key, dofs_key, loss=loss,
-                                    threshold=threshold)
-    k = KEYPOINT_LOSSES[loss][1] if loss is not None and threshold is None else threshold
+    k = _loss_threshold(loss, threshold)
+    if not checked and not tilts:
+        return []
     dk = dofs_key if model.n_dofs else None
     offset_list: list[int] = []
     slots: list[int | None] = []
@@ -325,7 +333,7 @@ def keypoint_factors(model: ArticulatedModel, camera: Camera,
         slots.append(offset_list.index(ok))
     keys = [pose_key] + ([dk] if dk is not None else []) + offset_list
     err = _KeypointsError(model, camera, checked, pose_key, dk, slots, len(offset_list), loss,
-                          float(k) if k is not None else 0.0, tilts)
+                          k, tilts)
     return [gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * len(checked) + len(tilts)),
                                keys, err)]
 
@@ -446,38 +454,6 @@ def _robust_scalar(loss: str | None, k: float, e: np.ndarray, H: np.ndarray | No
     return np.where(small, e, np.sign(e) * sq), (None if H is None else b[:, None] * H)
 
 
-class _TiltsError:
-    """CustomFactor callback: the whitened tilt errors ``(t − t_detected) / sigma``, each under
-    the square-rooted robust loss (a scalar: ``e' = sign(e) sqrt(2 rho(|e|))``)."""
-
-    def __init__(self, model, tilts: list[SegmentTilt], pose_key, dofs_key, loss, k):
-        self.model = model
-        self.parts_a = np.array([model.part_index(t.part_a) for t in tilts], int)
-        self.parts_b = np.array([model.part_index(t.part_b) for t in tilts], int)
-        self.P_a = np.array([t.point_a for t in tilts], float).reshape(-1, 3)
-        self.P_b = np.array([t.point_b for t in tilts], float).reshape(-1, 3)
-        self.target = np.array([t.tilt for t in tilts], float)
-        self.inv_sigma = 1.0 / np.array([t.sigma for t in tilts], float)
-        self.pose_key, self.dofs_key = pose_key, dofs_key
-        self.loss, self.k = loss, k
-
-    def __call__(self, this, values, jacobians):
-        pose = values.atPose3(self.pose_key)
-        q = values.atVector(self.dofs_key) if self.dofs_key is not None else np.zeros(0)
-        kin = self.model.kinematics(pose, q)
-        t, H = _tilts_and_jacobian(self.model, kin, self.parts_a, self.P_a, self.parts_b,
-                                   self.P_b, jacobians is not None)
-        e = (t - self.target) * self.inv_sigma
-        if H is not None:
-            H = H * self.inv_sigma[:, None]
-        e, H = _robust_scalar(self.loss, self.k, e, H)
-        if jacobians is not None:
-            jacobians[0] = H[:, :6]
-            if self.dofs_key is not None:
-                jacobians[1] = H[:, 6:]
-        return e
-
-
 def segment_tilt_factors(model: ArticulatedModel, tilts: Sequence[SegmentTilt],
                          pose_key: int = gtsam.symbol("x", 0),
                          dofs_key: int | None = gtsam.symbol("q", 0), *,
@@ -498,20 +474,8 @@ def segment_tilt_factors(model: ArticulatedModel, tilts: Sequence[SegmentTilt],
     InputError
         On a malformed tilt, an unknown loss or a bad threshold.
     """
-    checked = _check_tilts(model, tilts)
-    if loss is not None and loss not in KEYPOINT_LOSSES:
-        raise InputError(f"expected one of {sorted(KEYPOINT_LOSSES)} or None, got {loss!r}",
-                         None, "loss")
-    if threshold is not None and not (isinstance(threshold, (int, float))
-                                      and math.isfinite(threshold) and threshold > 0):
-        raise InputError(f"expected a positive number, got {threshold!r}", None, "threshold")
-    if not checked:
-        return []
-    k = KEYPOINT_LOSSES[loss][1] if loss is not None and threshold is None else threshold
-    dk = dofs_key if model.n_dofs else None
-    keys = [pose_key] + ([dk] if dk is not None else [])
-    err = _TiltsError(model, checked, pose_key, dk, loss, float(k) if k is not None else 0.0)
-    return [gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(len(checked)), keys, err)]
+    return keypoint_factors(model, None, (), pose_key, dofs_key, loss=loss,
+                            threshold=threshold, tilts=tilts)
 
 
 def segment_tilts(model: ArticulatedModel, tilts: Sequence[SegmentTilt],

@@ -481,11 +481,6 @@ class Tracker:
         self._required = np.array(req if req else range(model.n_dofs), dtype=int)
 
     # ------------------------------------------------------------------------ geometry helpers
-    def _limb_matches(self, image: np.ndarray, kin, depth: np.ndarray | None,
-                      widen: float = 1.0, mask: np.ndarray | None = None
-                      ) -> tuple[list[EdgeMatch], int]:
-        return self.limbs.matches(image, kin, depth, widen, mask)
-
     def limb_matches(self, image: np.ndarray, cam_T_model, dofs,
                      search_half: float | None = None,
                      mask: np.ndarray | None = None) -> list[EdgeMatch]:
@@ -797,7 +792,7 @@ class Tracker:
             kin = self.model.kinematics(pose, q)
             rendering = render(self.model, self.camera, pose, q, kinematics=kin)
             widen = search_factor if it < 2 else 1.0
-            found, tried = self._limb_matches(image, kin, rendering.depth, widen, mask)
+            found, tried = self.limbs.matches(image, kin, rendering.depth, widen, mask)
             pm, found, _, _ = self._gate((), found, FrameState(pose, q, None, None))
             if not found and not kp_factors:
                 break
@@ -1023,7 +1018,7 @@ class Tracker:
         early = frame - self._first_frame <= 1 or self._last_good < frame - 1
         pm, n_pt_tried, tracks = self._point_matches(
             image, kin, c.start_search_half if early else c.search_half)
-        em, n_limb_tried = self._limb_matches(image, kin, depth, 2.0 if early else 1.0, mask)
+        em, n_limb_tried = self.limbs.matches(image, kin, depth, 2.0 if early else 1.0, mask)
         n_found = len(pm) + len(em)
         edge_sigmas = self._edge_sigmas(em)   # of every limb found (the gate keeps inliers)
         pm, em, loc, kept = self._gate(pm, em, centre)
