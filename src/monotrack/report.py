@@ -203,50 +203,45 @@ def write_h264(frames, path: str | Path, fps: float, crf: int = 23) -> dict:
     """
     import av
 
-    from monotrack.io import atomic_write
+    from monotrack.io import atomic_path
 
     path = Path(path)
     t0 = _time.perf_counter()
     n = 0
     W = H = 0
-    import tempfile
-
     # +faststart (the index before the data, for browsers) re-reads the file by its name: the
-    # encoder writes a real temporary file, copied through atomic_write onto ``path``
-    tmpdir = tempfile.TemporaryDirectory(prefix="monotrack-h264-")
-    tmp = Path(tmpdir.name) / "video.mp4"
-    container = av.open(str(tmp), "w", format="mp4", options={"movflags": "+faststart"})
-    stream = None
-    try:
-        for img in frames:
-            img = np.ascontiguousarray(img, dtype=np.uint8)
-            if img.ndim == 2:
-                img = np.repeat(img[:, :, None], 3, axis=2)
-            if stream is None:
-                from fractions import Fraction
+    # encoder writes a real temporary file beside ``path``, renamed onto it when complete
+    with atomic_path(path) as tmp:
+        container = av.open(str(tmp), "w", format="mp4", options={"movflags": "+faststart"})
+        stream = None
+        try:
+            for img in frames:
+                img = np.ascontiguousarray(img, dtype=np.uint8)
+                if img.ndim == 2:
+                    img = np.repeat(img[:, :, None], 3, axis=2)
+                if stream is None:
+                    from fractions import Fraction
 
-                H, W = img.shape[0] + img.shape[0] % 2, img.shape[1] + img.shape[1] % 2
-                rate = Fraction(float(fps)).limit_denominator(1001)
-                stream = container.add_stream("libx264", rate=rate)
-                stream.width, stream.height, stream.pix_fmt = W, H, "yuv420p"
-                stream.options = {"crf": str(int(crf)), "preset": "medium"}
-            if img.shape[:2] != (H, W):
-                img = np.pad(img, ((0, H - img.shape[0]), (0, W - img.shape[1]), (0, 0)),
-                             mode="edge")
-            for packet in stream.encode(av.VideoFrame.from_ndarray(img, format="bgr24")):
+                    H, W = img.shape[0] + img.shape[0] % 2, img.shape[1] + img.shape[1] % 2
+                    rate = Fraction(float(fps)).limit_denominator(1001)
+                    stream = container.add_stream("libx264", rate=rate)
+                    stream.width, stream.height, stream.pix_fmt = W, H, "yuv420p"
+                    stream.options = {"crf": str(int(crf)), "preset": "medium"}
+                if img.shape[:2] != (H, W):
+                    img = np.pad(img, ((0, H - img.shape[0]), (0, W - img.shape[1]), (0, 0)),
+                                 mode="edge")
+                for packet in stream.encode(av.VideoFrame.from_ndarray(img, format="bgr24")):
+                    container.mux(packet)
+                n += 1
+            if stream is None:
+                raise InputError("no frame to encode", path)
+            for packet in stream.encode():
                 container.mux(packet)
-            n += 1
-        if stream is None:
-            raise InputError("no frame to encode", path)
-        for packet in stream.encode():
-            container.mux(packet)
-        container.close()
-        with atomic_write(path, "wb") as fh, tmp.open("rb") as src:
-            shutil.copyfileobj(src, fh, 1 << 20)
-    finally:
-        with contextlib.suppress(Exception):
-            container.close()
-        tmpdir.cleanup()
+            container.close()  # the index written: a failure here is the write's
+        except BaseException:
+            with contextlib.suppress(Exception):
+                container.close()
+            raise
     return {"frames": n, "width": W, "height": H, "fps": float(fps),
             "bytes": path.stat().st_size, "seconds": _time.perf_counter() - t0}
 

@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 from pathlib import Path
 
 from monotrack.batch._extra import import_extra
@@ -110,23 +109,22 @@ def write_summary(rows: list[dict], out: str | Path, extra: list[str] = (),
     InputError
         pyarrow (the ``batch`` extra) is not installed.
     """
+    from monotrack.io import atomic_path, atomic_write
+
     pa = import_extra("pyarrow")
     pq = import_extra("pyarrow.parquet")
 
     out = Path(out)
     cols = _columns(rows, list(extra))
     csv_path, pq_path = out / f"{name}.csv", out / f"{name}.parquet"
-    tmp = csv_path.with_suffix(".csv.tmp")
-    with tmp.open("w", newline="") as fh:
+    with atomic_write(csv_path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow([c for c, _ in cols])
         for r in rows:
             w.writerow([_cell(r.get(c), t) for c, t in cols])
-    os.replace(tmp, csv_path)
     types = {"str": pa.string(), "float": pa.float64(), "int": pa.int64(), "bool": pa.bool_()}
     table = pa.table({c: pa.array([_clean(r.get(c), t) for r in rows], type=types[t])
                       for c, t in cols})
-    tmp = pq_path.with_suffix(".parquet.tmp")
-    pq.write_table(table, tmp)
-    os.replace(tmp, pq_path)
+    with atomic_path(pq_path) as tmp:
+        pq.write_table(table, tmp)
     return csv_path, pq_path

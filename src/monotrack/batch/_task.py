@@ -232,7 +232,7 @@ def run_trial(spec: dict, trial_dir: str, timeout: float | None = None) -> dict:
     if timeout is not None:
         return _run_with_timeout(spec, trial_dir, float(timeout))
     from monotrack import __version__, load_camera, load_model
-    from monotrack.io import read_init
+    from monotrack.io import read_init, write_text
     from monotrack.track import smooth_tracked, track_video
 
     t0 = time.perf_counter()
@@ -263,9 +263,8 @@ def run_trial(spec: dict, trial_dir: str, timeout: float | None = None) -> dict:
         row = _json_safe(row)
         done = {"format": DONE_FORMAT, "spec": spec, "row": row, "monotrack": __version__,
                 "finished": datetime.datetime.now(datetime.timezone.utc).isoformat()}
-        tmp = trial_dir / "done.json.tmp"
-        tmp.write_text(json.dumps(done, indent=2, allow_nan=False) + "\n")
-        os.replace(tmp, trial_dir / "done.json")  # last: marks the trial complete
+        write_text(trial_dir / "done.json",  # last: marks the trial complete
+                   json.dumps(done, indent=2, allow_nan=False) + "\n")
     except Exception as exc:  # a failing trial is reported, the batch goes on
         row.update(status="failed", error=describe_error(exc),
                    seconds=time.perf_counter() - t0)

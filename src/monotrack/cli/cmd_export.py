@@ -7,8 +7,6 @@ OpenSim model. See docs/biomech.md and docs/opensim.md.
 
 from __future__ import annotations
 
-import contextlib
-import os
 import shutil
 import sys
 from pathlib import Path
@@ -62,49 +60,7 @@ def register(sub) -> None:
 
 
 # --------------------------------------------------------------------------------------------
-# Writing: every claimed file exists (temporary name in the same folder, then os.replace)
-
-
-def check_output(path: Path) -> None:
-    """Fail early, with the path, if ``path`` cannot be written (probe file in its folder)."""
-    if path.is_dir():
-        raise InputError("is a folder, expected a file name", path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"cannot create the output folder ({exc.strerror or exc})",
-                         path) from None
-    probe = path.with_name(f".{path.stem}.{os.getpid()}.probe{path.suffix}")
-    try:
-        with open(probe, "wb") as fh:
-            fh.write(b"x")
-        ok = probe.is_file() and probe.stat().st_size == 1
-    except OSError as exc:
-        raise InputError(f"cannot write here ({exc.strerror or exc})", path) from None
-    finally:
-        with contextlib.suppress(OSError):
-            probe.unlink()
-    if not ok:
-        raise InputError("cannot write here (a test file did not appear)", path)
-
-
-@contextlib.contextmanager
-def atomic_path(path: Path):
-    """Yield a temporary path beside ``path``; on success move it onto ``path`` and check it."""
-    # the suffix is kept: some writers (ezc3d) go by the file's extension
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
-    try:
-        yield tmp
-        if not tmp.is_file():
-            raise InputError("writing failed (no file was produced)", path)
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise InputError(f"cannot write ({exc.strerror or exc})", path) from None
-    finally:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-    if not path.is_file():
-        raise InputError("writing failed (the file is not there)", path)
+# Writing: every claimed file exists (monotrack.io.atomic_path: a temporary beside it, renamed)
 
 
 class Outputs:
@@ -114,16 +70,22 @@ class Outputs:
         self.written: list[Path] = []
 
     def text(self, path: Path, text: str) -> None:
+        from monotrack.io import atomic_path
+
         with atomic_path(path) as tmp:
             tmp.write_text(text, encoding="utf-8")
         self.written.append(path)
 
     def call(self, path: Path, writer) -> None:
+        from monotrack.io import atomic_path
+
         with atomic_path(path) as tmp:
             writer(tmp)
         self.written.append(path)
 
     def copy(self, path: Path, src: Path) -> None:
+        from monotrack.io import atomic_path
+
         with atomic_path(path) as tmp:
             shutil.copyfile(src, tmp)
         self.written.append(path)
@@ -205,8 +167,9 @@ def run(args) -> int:
     )
     from monotrack.cli.cmd_energy import gravity_for, read_poses_arg
 
-    out = Path(args.out)
-    check_output(out)
+    from monotrack.io import output_file
+
+    out = output_file(args.out, "--out")  # its folder created, writability probed
     notes: list[str] = []  # said on stderr once everything is written (an error stays one line)
     poses_path, model, table = read_poses_arg(args.poses, args.model)
     virtual = []

@@ -29,9 +29,7 @@ landmarks. Files written before ``boxes`` or ``world`` existed load with ``boxes
 
 from __future__ import annotations
 
-import os
 import sys
-import tempfile
 import zipfile
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -482,7 +480,7 @@ def detect_video(frames: Iterable[tuple[int, np.ndarray]], detector: KeypointDet
 
 
 def save_detections(path: str | Path, track: DetectionTrack) -> Path:
-    """Write ``detections.npz`` atomically (a temporary file beside it, then ``os.replace``).
+    """Write ``detections.npz`` atomically (:func:`monotrack.io.atomic_write`).
 
     Parameters
     ----------
@@ -518,17 +516,10 @@ def save_detections(path: str | Path, track: DetectionTrack) -> Path:
     if track.world is not None:
         arrays["world"] = np.asarray(track.world, np.float64)
     _validate(arrays, path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    from monotrack.io import atomic_write
+
+    with atomic_write(path, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
     return path
 
 

@@ -7,7 +7,7 @@ and the field (column, key, frame) for anything malformed.
 """
 
 from monotrack.io._covariance import read_covariance
-from monotrack.io._outputs import FolderLock, atomic_write, output_dir, output_file, save_npy, write_text
+from monotrack.io._outputs import FolderLock, atomic_path, atomic_write, output_dir, output_file, save_npy, write_text
 from monotrack.io._poses import (
     STATUSES,
     InitialPose,
@@ -26,6 +26,7 @@ __all__ = [
     "InitialPose",
     "PoseTable",
     "VideoReader",
+    "atomic_path",
     "atomic_write",
     "load_state",
     "open_video",

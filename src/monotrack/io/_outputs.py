@@ -9,7 +9,8 @@ name, and one error for every filesystem failure.
   a second command on the same folder is refused with the first one's process id, and a lock
   left by a killed run is recognised (the operating system drops a killed process's lock) and
   taken over.
-- :func:`atomic_write`, :func:`write_text`, :func:`save_npy` write to a temporary file beside
+- :func:`atomic_write`, :func:`atomic_path`, :func:`write_text`, :func:`save_npy` write to a
+  temporary file beside
   the target, flush it to disk, then rename it over the target (atomic on POSIX and Windows):
   a reader sees the old file or the new one, never a truncated one, also when the disk fills up
   or the process is killed.
@@ -32,13 +33,14 @@ import numpy as np
 
 from monotrack.errors import InputError
 
-__all__ = ["FolderLock", "atomic_write", "filesystem_error", "output_dir", "output_file",
+__all__ = ["FolderLock", "atomic_path", "atomic_write", "filesystem_error", "output_dir", "output_file",
            "save_npy", "write_text"]
 
 #: The lock file of an output folder.
 LOCK_NAME = ".monotrack.lock"
-#: The names :func:`atomic_write` gives its temporaries (``.NAME.XXXXXXXX.tmp``).
-_TEMPORARY = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.tmp$")
+#: The names :func:`atomic_write` and :func:`atomic_path` give their temporaries
+#: (``.NAME.XXXXXXXX.tmp``, or ``.NAME.XXXXXXXX.tmp.EXT`` keeping the target's extension).
+_TEMPORARY = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.tmp(\.[A-Za-z0-9]+)?$")
 
 
 def filesystem_error(exc: OSError, path: str | Path | None = None,
@@ -169,6 +171,40 @@ def atomic_write(path: str | Path, mode: str = "w", flag: str | None = None, **o
         with os.fdopen(fd, mode, **open_kw) as fh:
             yield fh
             fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+        ok = True
+    except OSError as exc:
+        raise filesystem_error(exc, path, flag) from None
+    finally:
+        if not ok:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path, flag: str | None = None):
+    """Yield a temporary path beside ``path`` (with its extension) for writers that take a file
+    name (ezc3d, pyarrow, an encoder re-reading its output); on success rename it onto ``path``.
+
+    The temporary is created empty: a writer that leaves it empty has failed (an
+    :class:`~monotrack.InputError` naming ``path``); on any failure it is removed and ``path``
+    is left as it was, an :class:`OSError` becoming an InputError naming ``path``.
+    """
+    path = Path(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}",
+                                   dir=path.parent)
+    except OSError as exc:
+        raise filesystem_error(exc, path, flag) from None
+    os.close(fd)
+    ok = False
+    try:
+        yield Path(tmp)
+        if os.stat(tmp).st_size == 0:
+            raise InputError("writing failed (no content was produced)", path, flag)
+        with open(tmp, "rb") as fh:  # on the disk before it replaces anything
             os.fsync(fh.fileno())
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
