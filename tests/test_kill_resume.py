@@ -35,7 +35,7 @@ def seq(tmp_path_factory):
 def _argv(kind: str, seq: Path, out: Path, tracked: Path | None = None) -> list[str]:
     track = ["track", str(seq / "frames"), "--fps", "60", "--model", str(seq / "model"),
              "--camera", str(seq / "camera.json"), "--init", str(seq / "init.json"),
-             "--quiet", "--out", str(out)]
+             "--quiet", "--no-report", "--out", str(out)]  # report.html: test_tracker
     if kind == "track":
         return track
     if kind == "track-batch":

@@ -436,6 +436,26 @@ def test_demo_writes_report_html(tmp_path, capsys):
     # the energy folders were written by the library call, the one-line reports beside them
     assert (tmp_path / "energy_smoothed.txt").read_text().endswith(
         f"-> {tmp_path / 'energy_smoothed'}\n")
+    # the demo's export in OpenSim with no hand edits (issue 17): inverse kinematics of its
+    # .trc on the subject-specific .osim gives monotrack's knee angle back
+    import importlib.util
+
+    if importlib.util.find_spec("opensim") is None:
+        return  # the OpenSim tests skip with their reason (test_opensim_export.py)
+    from test_opensim_export import _ik, read_mot
+
+    trc = tmp_path / "osim" / "demo.trc"
+    sm = tmp_path / "track" / "smooth_batch"
+    for fmt, dest in (("trc", trc), ("mot", trc.with_suffix(".mot"))):
+        assert main(["export", str(sm), "--model", str(tmp_path / "sequence" / "model"),
+                     "--format", fmt, "--out", str(dest), "--opensim-model", "monotrack",
+                     "--mass", "75", "--sex", "male"]) == 0
+    cols, rms = _ik(trc.parent, "demo", "monotrack", scale=False)
+    _, labels, ours = read_mot(trc.with_suffix(".mot"))
+    err = cols["knee_flexion"] - ours[:, labels.index("knee_flexion")]
+    print(f"\ndemo in OpenSim: knee error max {np.abs(err).max():.4f} deg; marker RMS mean "
+          f"{1000 * rms.mean():.3f} mm")
+    assert len(err) == 30 and np.abs(err).max() < 1.0 and 1000 * rms.mean() < 1.0
 
 
 # --- a headless browser -------------------------------------------------------------------------

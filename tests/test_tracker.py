@@ -98,8 +98,23 @@ def test_cli_track_evaluate_and_errors(clip, tmp_path, capsys):
             "--camera", str(clip / "camera.json"), "--init", str(clip / "init.json"),
             "--out", str(out), "--end", "15", "--quiet", "--overlay", str(out / "ov.mp4")]
     assert main(args) == 0
-    assert "tracked 15 frames" in capsys.readouterr().out
+    std = capsys.readouterr()
+    assert "tracked 15 frames" in std.out
     assert (out / "ov.mp4").stat().st_size > 1000
+    # the report at the end of track (15 frames: no whole crank cycle), its video from --overlay
+    from monotrack.report import H264_HINT, h264_available, video_info
+
+    assert f"wrote {out}/report.html (no crank cycle)" in std.out
+    page = (out / "report.html").read_text()
+    assert "fig-status" in page and "15 frames" in page
+    if h264_available():
+        assert 'src="report_overlay.mp4"' in page
+        assert video_info(out / "report_overlay.mp4")["frames"] == 15
+    else:
+        assert H264_HINT in std.err and not (out / "report_overlay.mp4").exists()
+    (out / "report.html").unlink()  # `report` finds the model in track.json's inputs
+    assert main(["report", str(out), "--no-video", "--quiet"]) == 0
+    assert "fig-status" in (out / "report.html").read_text()
     assert main(["evaluate", str(out), str(clip), "--json"]) == 0
     ev = json.loads(capsys.readouterr().out)
     assert ev["frames_tracked"] == 15

@@ -95,7 +95,8 @@ def find_inputs(folder: str | Path, *, poses=None, model=None, energy=None, over
     * poses: ``poses.csv``, ``smooth/poses.csv`` (a batch trial), ``track/smooth_batch/`` and
       ``track/smooth_fixed-lag/poses.csv`` (the demo's smoothing), ``track/poses.csv``: the
       offline solution when there is one, else the filter's;
-    * model: ``model/``, ``sequence/model/`` (the demo), a batch trial's ``done.json`` spec;
+    * model: ``model/``, ``sequence/model/`` (the demo), a batch trial's ``done.json`` spec,
+      ``track.json``'s ``inputs`` (the model a ``track`` was given);
     * energy: ``energy/``, ``energy_smoothed/`` (folders with a ``summary.json``);
     * overlay: ``overlay.mp4`` / ``.avi`` beside ``track.json``, ``track/overlay.*``;
     * video (to draw an overlay when there is none): ``track.json``'s ``video``;
@@ -123,11 +124,12 @@ def find_inputs(folder: str | Path, *, poses=None, model=None, energy=None, over
     meta = _read_json(track_json) if track_json is not None else {}
     done = _read_json(folder / "done.json")
     spec = done.get("spec") if isinstance(done.get("spec"), dict) else {}
+    given = meta.get("inputs") if isinstance(meta.get("inputs"), dict) else {}
     model_path = Path(model) if model is not None else _first(
-        folder / "model", folder / "sequence" / "model", spec.get("model"))
+        folder / "model", folder / "sequence" / "model", spec.get("model"), given.get("model"))
     if model_path is None:
-        raise InputError("no model here (model/, sequence/model/, done.json): give --model",
-                         folder)
+        raise InputError("no model here (model/, sequence/model/, done.json, track.json's "
+                         "inputs): give --model", folder)
     energy_path = Path(energy) if energy is not None else next(
         (p for p in (folder / "energy", folder / "energy_smoothed")
          if (p / "summary.json").is_file()), None)

@@ -49,6 +49,9 @@ def register(sub) -> None:
                    help="do not store matches/")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run in --out from its last frame (same options)")
+    p.add_argument("--no-report", action="store_true",
+                   help="do not write OUT/report.html at the end (`monotrack report OUT` "
+                        "writes it later; docs/report.md)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -213,4 +216,34 @@ def run(args) -> int:
     print(f"tracked {summary['frames']} frames ({s['tracked']} tracked, {s['predicted']} "
           f"predicted, {s['lost']} lost) at {summary['frames_per_second']:.1f} frames/s; "
           f"wrote {o['out']}/poses.csv")
+    if not args.no_report:
+        _report(o["out"], o["model"], o["overlay"], model)
     return 0
+
+
+def _report(out, model_path, overlay, model) -> None:
+    """``OUT/report.html`` of a finished track (docs/report.md): the knee angles per crank
+    cycle, the bike-fit figures and the frame status; the H.264 overlay when ``--overlay`` was
+    written. A model without a thigh and a shank has no such page (nothing is written)."""
+    import sys
+    from pathlib import Path
+
+    from monotrack.io import FolderLock
+    from monotrack.report import build_report
+
+    if not {"thigh", "shank"} <= set(model.part_names):
+        print("monotrack: no report.html: the model has no thigh and shank (the page is knee "
+              "angles per crank cycle)", file=sys.stderr)
+        return
+    with FolderLock(out, "track"):
+        rep = build_report(out, poses=Path(out) / "poses.csv", model=model_path,
+                           overlay=overlay if overlay else False, make_video=bool(overlay))
+    if rep.video is None:
+        why = (rep.video_note if overlay else "no video in report.html: track with --overlay, or run "
+               f"`monotrack report {out}`, which draws one on the video")
+        print(f"monotrack: {why}", file=sys.stderr)
+    cf = rep.cycles
+    fit = cf.stats["flexion_bdc_deg"]
+    figures = (f"{cf.n_used}/{len(cf.rows)} crank cycles, knee flexion at BDC "
+               f"{fit['mean']:.1f} ± {fit['sd']:.2f} deg" if cf.n_used else "no crank cycle")
+    print(f"wrote {rep.html} ({figures})")
