@@ -20,7 +20,6 @@ from monotrack.io import read_pose_csv, open_video
 from monotrack.model import load_model
 from monotrack.camera import Camera
 from monotrack.track import Tracker, TrackerConfig, smooth_tracked
-from monotrack.track._run import load_matches
 from monotrack.evaluate import evaluate_poses
 seq, trk, work = Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3])
 n_iter = int(sys.argv[4]) if len(sys.argv) > 4 else 2

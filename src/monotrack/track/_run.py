@@ -822,9 +822,6 @@ def smooth_tracked(tracked: str | Path, model: ArticulatedModel, mode: str = "ba
     """
     from monotrack.camera import Camera
     from monotrack.io import read_pose_csv
-    from monotrack.solve import frame_factors
-    from monotrack.solve.motion import Q, X
-    from monotrack.track._estimator import SequenceEstimator
     from monotrack.transforms import pose3_from_rvec_tvec
 
     tracked = Path(tracked)
