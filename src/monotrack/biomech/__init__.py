@@ -53,12 +53,15 @@ from monotrack.biomech._export import (
     yup_R_cam,
 )
 from monotrack.biomech._inertia import (
+    BODY_SEGMENTS,
     DELEVA_1996,
     DEMPSTER_WINTER,
     LEG_SEGMENTS,
     WINTER_DENSITY,
     SegmentInertia,
     SegmentSpec,
+    model_limbs,
+    model_segments,
     segment_inertias,
 )
 from monotrack.biomech._motion import (
@@ -70,7 +73,12 @@ from monotrack.biomech._motion import (
 )
 from monotrack.biomech._opensim import OPENSIM_MODELS, OsimTarget, subject_osim
 from monotrack.biomech._plots import plot_energies, plot_work
-from monotrack.biomech._report import EnergyReport, energy_report, find_poses, gravity_for_poses
+from monotrack.biomech._report import (
+    EnergyReport,
+    energy_report,
+    find_poses,
+    gravity_for_poses,
+)
 
 __all__ = [
     "ANGLE_COLUMNS",
@@ -79,6 +87,7 @@ __all__ = [
     "DELEVA_1996",
     "DEMPSTER_WINTER",
     "G_ACCEL",
+    "BODY_SEGMENTS",
     "LEG_SEGMENTS",
     "OPENSIM_MODELS",
     "VELOCITY_COLUMNS",
@@ -118,6 +127,8 @@ __all__ = [
     "plot_work",
     "sample_poses",
     "segment_energies",
+    "model_limbs",
+    "model_segments",
     "segment_inertias",
     "segment_states",
     "subject_osim",

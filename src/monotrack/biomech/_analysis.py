@@ -29,6 +29,7 @@ from monotrack.biomech._energy import (
     segment_states,
     work_per_cycle,
 )
+from monotrack.biomech._inertia import model_limbs
 from monotrack.biomech._motion import ChainMotion, chain_motion
 from monotrack.errors import InputError
 
@@ -133,8 +134,8 @@ def _check_covariance(covariance, table) -> np.ndarray:
 def analyse_energy(table, model, inertias: dict, *, gravity_cam=(0.0, 1.0, 0.0),
                    velocity: str = "auto", cutoff_hz: float | None = 8.0,
                    reference: str = "segments", body_mass: float | None = None,
-                   cycle_landmark: str | None = "ankle_center",
-                   limbs: list[list[str]] | None = None,
+                   cycle_landmark: str | None = "auto",
+                   limbs: list[list[str]] | str | None = "auto",
                    covariance: np.ndarray | None = None, n_samples: int = 100,
                    seed: int = 0) -> EnergyAnalysis:
     """Energies per frame, work per crank cycle and, with covariances, their spread.
@@ -153,9 +154,13 @@ def analyse_energy(table, model, inertias: dict, *, gravity_cam=(0.0, 1.0, 0.0),
         Centre of mass for König's split (see :func:`segment_energies`).
     body_mass : float, optional
     cycle_landmark : str or None
-        Landmark whose circular path defines the crank cycles (default the ankle centre);
-        None or absent from the model: no cycles.
-    limbs : list of list of str, optional
+        Landmark whose circular path defines the crank cycles; ``"auto"``: the leg's
+        ``ankle_center``, else a lower body's right pedal spindle (``pedal_spindle_r``: a true
+        circle), else ``ankle_center_r``. None or absent from the model: no cycles.
+    limbs : list of list of str, "auto" or None
+        Groups of segments that exchange internal energy (:func:`mechanical_work`);
+        ``"auto"``: one per leg of a lower body (:func:`~monotrack.biomech.model_limbs`), one
+        for the single leg; None: all segments one group.
     covariance : ndarray, shape (n, 6 + k, 6 + k), optional
         One matrix per row of ``table``; non-finite only for lost frames (no pose), which are
         not perturbed.
@@ -180,6 +185,11 @@ def analyse_energy(table, model, inertias: dict, *, gravity_cam=(0.0, 1.0, 0.0),
     states = segment_states(model, motion, inertias)
     energies = segment_energies(states, motion.time, gravity_cam=gravity_cam,
                                 reference=reference, body_mass=body_mass)
+    if isinstance(limbs, str) and limbs == "auto":
+        limbs = model_limbs(model, inertias)
+    if isinstance(cycle_landmark, str) and cycle_landmark == "auto":
+        cycle_landmark = next((n for n in ("ankle_center", "pedal_spindle_r", "ankle_center_r")
+                               if n in model.landmarks), None)
     cycles = None
     if cycle_landmark is not None and cycle_landmark in model.landmarks:
         lm = model.landmarks[cycle_landmark]

@@ -37,10 +37,13 @@ from monotrack.errors import InputError
 __all__ = [
     "DELEVA_1996",
     "DEMPSTER_WINTER",
+    "BODY_SEGMENTS",
     "LEG_SEGMENTS",
     "SegmentInertia",
     "SegmentSpec",
     "WINTER_DENSITY",
+    "model_limbs",
+    "model_segments",
     "segment_inertias",
 ]
 
@@ -51,6 +54,9 @@ DELEVA_1996 = {
               "male": (0.1416, 0.4095, 0.329, 0.329, 0.149)},
     "shank": {"female": (0.0481, 0.4352, 0.267, 0.263, 0.092),
               "male": (0.0433, 0.4395, 0.251, 0.246, 0.102)},
+    # foot: heel -> toe tip (its "long" radius is about the heel-toe axis)
+    "foot": {"female": (0.0129, 0.4014, 0.299, 0.279, 0.139),
+             "male": (0.0137, 0.4415, 0.257, 0.245, 0.124)},
 }
 
 #: Dempster via Winter 2009 Table 4.1: mass fraction, CoM from proximal, r_g about the CoM,
@@ -60,8 +66,9 @@ DEMPSTER_WINTER = {
     "shank": (0.0465, 0.433, 0.302, 0.528, 0.643),
 }
 
-#: Segment densities, kg/m^3 (Dempster via Winter 2009 Table 4.1: thigh 1.05, leg 1.09 g/cm^3).
-WINTER_DENSITY = {"thigh": 1050.0, "shank": 1090.0}
+#: Segment densities, kg/m^3 (Dempster via Winter 2009 Table 4.1: thigh 1.05, leg 1.09,
+#: foot 1.10, pelvis 1.01 g/cm^3).
+WINTER_DENSITY = {"thigh": 1050.0, "shank": 1090.0, "foot": 1100.0, "pelvis": 1010.0}
 
 SEXES = ("female", "male")
 TABLES = ("deleva", "dempster", "mesh")
@@ -90,6 +97,40 @@ class SegmentSpec:
 #: The leg model's segments (``data/models/leg``): thigh hip -> knee, shank knee -> ankle.
 LEG_SEGMENTS = (SegmentSpec("thigh", "thigh", "hip_center", "knee_center"),
                 SegmentSpec("shank", "shank", "knee_center", "ankle_center"))
+
+#: A lower-body model's segments per side (``monotrack model build-body``: parts and landmarks
+#: with the side's suffix): thigh hip -> knee, shank knee -> ankle, foot heel -> toe tip (de
+#: Leva's endpoints). The pelvis is not one: de Leva's lower trunk is measured from the
+#: omphalion, which the model does not mark; ``table="mesh"`` gives it from its mesh.
+BODY_SEGMENTS = {suffix: (SegmentSpec(f"thigh{suffix}", "thigh", f"hip_center{suffix}",
+                                      f"knee_center{suffix}"),
+                          SegmentSpec(f"shank{suffix}", "shank", f"knee_center{suffix}",
+                                      f"ankle_center{suffix}"),
+                          SegmentSpec(f"foot{suffix}", "foot", f"heel{suffix}", f"toe{suffix}"))
+                 for suffix in ("_r", "_l")}
+
+
+def model_segments(model) -> tuple[SegmentSpec, ...]:
+    """The table segments of a model: :data:`LEG_SEGMENTS` for the leg (parts ``thigh`` and
+    ``shank``), else those of :data:`BODY_SEGMENTS` whose part the model has (the lower body:
+    right then left, thigh, shank, foot). Empty for any other model (``table="mesh"``)."""
+    if {"thigh", "shank"} <= set(model.part_names):
+        return LEG_SEGMENTS
+    return tuple(spec for suffix in ("_r", "_l") for spec in BODY_SEGMENTS[suffix]
+                 if spec.part in model.part_names)
+
+
+def model_limbs(model, parts=None) -> list[list[str]] | None:
+    """The groups of segments that exchange energy within a limb (the internal work's
+    Willems, Cavagna & Heglund 1995 rule): one per side of a lower-body model (parts ending in
+    ``_r`` / ``_l``), restricted to ``parts``; None (one limb: all segments) for other models."""
+    names = list(model.part_names if parts is None else parts)
+    groups = [[p for p in names if p.endswith(suffix)] for suffix in ("_r", "_l")]
+    groups = [g for g in groups if g]
+    rest = [p for p in names if not p.endswith(("_r", "_l"))]
+    if not groups:
+        return None
+    return groups + ([rest] if rest else [])
 
 
 @dataclass
@@ -180,10 +221,12 @@ def segment_inertias(model, table: str = "deleva", *, body_mass: float | None = 
     sex : {"female", "male"}
         Required by the tables.
     density : float, optional
-        kg/m^3 for ``mesh``. Default: Winter's segment densities (thigh 1050, shank 1090) for
-        the segments in ``segments``; other parts need an explicit density.
+        kg/m^3 for ``mesh``. Default: Winter's segment densities (:data:`WINTER_DENSITY`) for
+        the segments in ``segments`` and a part named ``pelvis``; other parts need an explicit
+        density.
     segments : tuple of SegmentSpec, optional
-        Part -> table segment mapping. Default :data:`LEG_SEGMENTS`.
+        Part -> table segment mapping. Default :func:`model_segments` (the leg's, or a lower
+        body's thighs, shanks and feet).
 
     Returns
     -------
@@ -198,12 +241,15 @@ def segment_inertias(model, table: str = "deleva", *, body_mass: float | None = 
     """
     if table not in TABLES:
         raise InputError(f"expected one of {TABLES}, got {table!r}", None, "table")
-    specs = LEG_SEGMENTS if segments is None else tuple(segments)
+    specs = model_segments(model) if segments is None else tuple(segments)
     if table == "mesh":
         return _mesh_inertias(model, density, specs)
     body_mass = _check_mass(body_mass)
     sex = _check_sex(sex)
     out = {}
+    if not specs:
+        raise InputError(f"the {table} table knows thighs, shanks and feet; the model has "
+                         f"{model.part_names} (use --table mesh for other models)", None, "parts")
     for spec in specs:
         if spec.part not in model.parts:
             raise InputError(f"the {table} table needs part {spec.part!r}; the model has "
@@ -221,6 +267,10 @@ def segment_inertias(model, table: str = "deleva", *, body_mass: float | None = 
             frac, com, r_sag, r_trans, r_long = DELEVA_1996[spec.kind][sex]
             source = f"de Leva 1996 ({sex})"
         else:
+            if spec.kind not in DEMPSTER_WINTER:  # Dempster's foot: malleolus -> 2nd MT head
+                raise InputError(f"the dempster table has no {spec.kind} between de Leva's "
+                                 f"endpoints ({spec.proximal} -> {spec.distal}): use deleva or "
+                                 "mesh", None, "table")
             frac, com, r_cm, _, _ = DEMPSTER_WINTER[spec.kind]
             r_sag = r_trans = r_cm
             r_long = DELEVA_1996[spec.kind][sex][4]
@@ -244,7 +294,7 @@ def _mesh_inertias(model, density, specs) -> dict[str, SegmentInertia]:
     for name in model.part_names:
         rho = density
         if rho is None:
-            kind = kinds.get(name)
+            kind = kinds.get(name, name)  # a part named for its kind: the pelvis
             if kind not in WINTER_DENSITY:
                 raise InputError(f"no default tissue density for part {name!r}: give one in "
                                  "kg/m^3", None, "density")
