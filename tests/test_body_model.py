@@ -8,8 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import TOL
+from test_model_kinematics import independent_fk, random_pose
+
 from monotrack.cli import main
 from monotrack.detect._base import LEG_KEYPOINTS
 from monotrack.errors import InputError
@@ -35,7 +36,6 @@ from monotrack.model._body import (
     HIP_LIMITS,
 )
 from monotrack.model._builders import KNEE_LIMITS
-from test_model_kinematics import independent_fk, random_pose
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "data"
@@ -408,6 +408,18 @@ def test_side_landmarks_give_each_side_its_detector_keypoints(body, leg_model):
     from monotrack.track._modalities import default_keypoint_map
     assert default_keypoint_map(leg_model, "left") == {
         "hip_center": "left_hip", "knee_center": "left_knee", "ankle_center": "left_ankle"}
+    # the lower body's landmarks keep their own side, whichever side is asked for
+    both = {names[lm]: kp for side in ("right", "left")
+            for names in [side_landmarks(body, side)]
+            for lm, kp in LEG_KEYPOINTS[side].items() if lm in names}
+    assert len(both) == 10
+    assert default_keypoint_map(body, "left") == default_keypoint_map(body, "right") == both
+    from monotrack.camera import Camera
+    from monotrack.track import Tracker, TrackerConfig
+
+    cam = Camera(800.0, 800.0, 320.0, 240.0, 640, 480)
+    tr = Tracker(body, cam, 60.0, TrackerConfig())
+    assert [body.dof_names[i] for i in tr._required] == ["knee_flexion_r", "knee_flexion_l"]
     with pytest.raises(InputError, match="side"):
         side_landmarks(body, "middle")
 

@@ -47,9 +47,11 @@ from monotrack.solve import (
 __all__ = ["KeypointModality", "LimbModality", "SilhouetteModality", "default_keypoint_map",
            "keypoint_tilts"]
 
-#: the segments whose tilt a detector's 3D keypoints give (consecutive landmarks of a leg)
-_CHAIN = (("hip_center", "knee_center"), ("knee_center", "ankle_center"),
-          ("ankle_center", "toe"), ("heel", "toe"))
+#: the segments whose tilt a detector's 3D keypoints give (consecutive landmarks of a leg;
+#: a lower body's both legs, their landmarks suffixed ``_r`` / ``_l``)
+_LEG_CHAIN = (("hip_center", "knee_center"), ("knee_center", "ankle_center"),
+              ("ankle_center", "toe"), ("heel", "toe"))
+_CHAIN = _LEG_CHAIN + tuple((a + sfx, b + sfx) for sfx in ("_r", "_l") for a, b in _LEG_CHAIN)
 
 
 def keypoint_tilts(matches: list[KeypointMatch], sigma: float) -> list[SegmentTilt]:
@@ -95,11 +97,16 @@ def _distance(a: np.ndarray, b: np.ndarray) -> float:
 def default_keypoint_map(model: ArticulatedModel, side: str) -> dict[str, str]:
     """The detector keypoints of the model's landmarks for one side (``left`` / ``right``).
 
-    Only the landmarks the model has are kept (a leg without a foot has no heel or toe).
+    Only the landmarks the model has are kept (a leg without a foot has no heel or toe). A lower
+    body's landmarks carry their own side (``knee_center_r`` -> ``right_knee``,
+    ``knee_center_l`` -> ``left_knee``), whatever ``side``.
     """
     if side not in _LEG:
         raise InputError(f"expected left or right, got {side!r}", None, "side")
-    return {lm: kp for lm, kp in _LEG[side].items() if lm in model.landmarks}
+    out = {lm: kp for lm, kp in _LEG[side].items() if lm in model.landmarks}
+    for s, sfx in (("right", "_r"), ("left", "_l")):
+        out.update({lm + sfx: kp for lm, kp in _LEG[s].items() if lm + sfx in model.landmarks})
+    return out
 
 
 @dataclass(frozen=True)

@@ -257,7 +257,9 @@ class TrackerConfig:
     required_dofs : tuple of str
         The DOFs a frame must measure to be ``tracked`` (default the knee's flexion: what three
         keypoints see; its internal rotation and varus-valgus are weakly observed from one
-        view and only reported). A model without any of them requires all its DOFs.
+        view and only reported); a lower body's default is both knees' flexion
+        (``knee_flexion_r``, ``knee_flexion_l``). A model without any of them requires all its
+        DOFs.
     skip_repeated_frames : bool
         A frame whose pixels equal the previous frame's (a frozen camera, a duplicated frame
         of a variable-frame-rate video) measures nothing: it is ``predicted`` (the body moved,
@@ -546,7 +548,11 @@ class Tracker:
         root_v = self._vertices_of(model, model.root)
         self._root_centroid = root_v.mean(axis=0)
         self._root_axis = np.linalg.svd(root_v - self._root_centroid, full_matrices=False)[2][0]
-        req = [model.dof_index(n) for n in c.required_dofs if n in model.dof_names]
+        names = c.required_dofs
+        if names == TrackerConfig().required_dofs and "knee_flexion" not in model.dof_names:
+            # a lower body (suffixed DOFs): both knees' flexion
+            names = tuple(n for n in model.dof_names if n.startswith("knee_flexion_"))
+        req = [model.dof_index(n) for n in names if n in model.dof_names]
         if c.required_dofs != TrackerConfig().required_dofs and len(req) < len(c.required_dofs):
             unknown = [n for n in c.required_dofs if n not in model.dof_names]
             raise InputError(f"unknown DOF {unknown[0]!r}; the model has {model.dof_names}",
