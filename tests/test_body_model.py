@@ -418,8 +418,25 @@ def test_side_landmarks_give_each_side_its_detector_keypoints(body, leg_model):
     from monotrack.track import Tracker, TrackerConfig
 
     cam = Camera(800.0, 800.0, 320.0, 240.0, 640, 480)
+    import gtsam
+
     tr = Tracker(body, cam, 60.0, TrackerConfig())
-    assert [body.dof_names[i] for i in tr._required] == ["knee_flexion_r", "knee_flexion_l"]
+    # the required knee and the measured parts are the near leg's (here the left: the model's
+    # +y, its left, points at the camera); the far leg is held
+    left_near = gtsam.Pose3(gtsam.Rot3(np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])),
+                            np.array([0.0, 0.0, 3.0]))
+    tr._choose_near_leg(left_near, np.zeros(body.n_dofs))
+    assert [body.dof_names[i] for i in tr._required] == ["knee_flexion_l"]
+    assert [body.part_names[i] for i in tr._measured] == ["pelvis", "thigh_l", "shank_l",
+                                                         "foot_l"]
+    assert [body.dof_names[i] for i in tr._unmeasured_dofs] == [
+        n for n in body.dof_names if n.endswith("_r")]
+    assert tr.limbs.parts == {0, 4, 5, 6}
+    all_parts = Tracker(body, cam, 60.0, TrackerConfig(measured_parts="all"))
+    all_parts._choose_near_leg(left_near, np.zeros(body.n_dofs))
+    assert len(all_parts._measured) == 7 and all_parts.limbs.parts is None
+    with pytest.raises(InputError, match="unknown part 'arm'"):
+        Tracker(body, cam, 60.0, TrackerConfig(measured_parts=("pelvis", "arm")))
     with pytest.raises(InputError, match="side"):
         side_landmarks(body, "middle")
 

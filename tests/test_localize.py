@@ -7,8 +7,8 @@ import gtsam
 import numpy as np
 import pytest
 import trimesh
-
 from conftest import CAMERA_DIST, TOL
+
 from monotrack.camera import Camera
 from monotrack.errors import InputError
 from monotrack.model import ArticulatedModel, Part
@@ -16,9 +16,10 @@ from monotrack.solve import (
     FrameResiduals,
     PointMatch,
     UnderconstrainedError,
+    dof_prior_factors,
+    frame_factors,
     localize,
 )
-from monotrack.solve import dof_prior_factors, frame_factors
 from monotrack.solve._localize import (
     DOFS_KEY,
     POSE_KEY,
@@ -343,3 +344,44 @@ def test_a_robust_fit_past_its_breakdown_is_not_converged(leg_model, seed):
             assert loc.converged and not wrong and loc.inlier_fraction > 0.7
         else:
             assert not (wrong and loc.converged), (seed, loc.inlier_fraction)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_dof_limit_factor_jacobian_and_values(seed):
+    """The one-sided limit prior: zero inside the limits, the excess / sigma outside, and its
+    Jacobian equal to central differences (away from the kinks)."""
+    from monotrack.datasets import data_dir
+    from monotrack.model import load_model
+    from monotrack.solve import dof_limit_factors
+    from monotrack.solve.motion import Q
+
+    body = load_model(data_dir() / "models" / "lower_body")
+    rng = np.random.default_rng(seed)
+    lo, hi = body.dof_limits.T
+    names = body.dof_names[::2]
+    (f,) = dof_limit_factors(body, Q(0), names, sigma=np.radians(2.0))
+    q = rng.uniform(lo, hi)
+    idx = [body.dof_index(n) for n in names]
+    over, under = idx[0::3], idx[1::3]  # a third above, a third below, a third inside
+    q[over] = hi[over] + rng.uniform(0.01, 0.3, len(over))
+    q[under] = lo[under] - rng.uniform(0.01, 0.3, len(under))
+    want = np.where(q[idx] < lo[idx], q[idx] - lo[idx], 0.0) + np.where(
+        q[idx] > hi[idx], q[idx] - hi[idx], 0.0)
+    v = gtsam.Values()
+    v.insert(Q(0), q)
+    e = f.unwhitenedError(v)
+    np.testing.assert_allclose(e, want / np.radians(2.0), atol=1e-12)
+    assert np.any(e != 0) and np.any(e == 0)  # some in, some out
+    J = f.linearize(v).jacobian()[0]
+    h = 1e-6
+    num = np.zeros_like(J)
+    for j in range(body.n_dofs):
+        dq = np.zeros(body.n_dofs)
+        dq[j] = h
+        vp, vm = gtsam.Values(), gtsam.Values()
+        vp.insert(Q(0), q + dq)
+        vm.insert(Q(0), q - dq)
+        num[:, j] = (f.unwhitenedError(vp) - f.unwhitenedError(vm)) / (2 * h)
+    np.testing.assert_allclose(J, num, atol=1e-6)
+    with pytest.raises(InputError, match="positive sigma"):
+        dof_limit_factors(body, Q(0), names, sigma=0.0)

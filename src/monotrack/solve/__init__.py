@@ -12,10 +12,10 @@ from monotrack.solve._factors import FrameResiduals, frame_factors
 from monotrack.solve._keypoints import (
     KEYPOINT_LOSSES,
     KeypointMatch,
+    SegmentTilt,
     keypoint_factors,
     keypoint_residuals_px,
     keypoint_sigma_px,
-    SegmentTilt,
     segment_tilt_factors,
     segment_tilts,
     tilt_from_world,
@@ -23,6 +23,7 @@ from monotrack.solve._keypoints import (
 from monotrack.solve._localize import (
     Localization,
     UnderconstrainedError,
+    dof_limit_factors,
     dof_prior_factors,
     localize,
 )
@@ -44,6 +45,7 @@ __all__ = [
     "Localization",
     "PointMatch",
     "UnderconstrainedError",
+    "dof_limit_factors",
     "dof_prior_factors",
     "euler_from_rotation",
     "frame_factors",

@@ -40,7 +40,12 @@ from numpy.typing import ArrayLike
 from monotrack.camera import Camera
 from monotrack.errors import InputError
 from monotrack.model import ArticulatedModel
-from monotrack.solve._observations import EdgeMatch, PackedMatches, PointMatch, pack_matches
+from monotrack.solve._observations import (
+    EdgeMatch,
+    PackedMatches,
+    PointMatch,
+    pack_matches,
+)
 from monotrack.transforms import as_matrix, skew
 
 __all__ = ["FrameResiduals", "frame_factors"]

@@ -292,6 +292,60 @@ class _DofPriorError:
         return (q[self.idx] - self.means) * self.inv_sigmas
 
 
+class _DofLimitError:
+    def __init__(self, key: int, k: int, idx: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                 sigma: float):
+        self.key, self.k, self.idx = key, k, idx
+        self.lower, self.upper, self.inv = lower, upper, 1.0 / sigma
+
+    def __call__(self, this, values, jacobians):
+        q = values.atVector(self.key)[self.idx]
+        below, above = q < self.lower, q > self.upper
+        e = (np.where(below, q - self.lower, 0.0) + np.where(above, q - self.upper, 0.0)) * self.inv
+        if jacobians is not None:
+            H = np.zeros((len(self.idx), self.k))
+            on = below | above
+            H[np.flatnonzero(on), self.idx[on]] = self.inv
+            jacobians[0] = H
+        return e
+
+
+def dof_limit_factors(model: ArticulatedModel, dofs_key: int, names=None,
+                      sigma: float = np.radians(1.0)) -> list[gtsam.NonlinearFactor]:
+    """One-sided priors holding DOFs inside their limits, as one factor on ``dofs_key``.
+
+    Zero (no information) inside the limits; outside, the excess over the limit divided by
+    ``sigma``. It keeps a DOF the images do not see (a leg behind the other) in its range
+    without pulling a measured one towards the middle of it, as :func:`dof_prior_factors`'s
+    ``"limits"`` does.
+
+    Parameters
+    ----------
+    model : ArticulatedModel
+    dofs_key : int
+    names : iterable of str, optional
+        The DOFs (default every DOF with finite limits; those without are skipped).
+    sigma : float
+        Radians (metres for a translation DOF).
+
+    Returns
+    -------
+    factors : list of gtsam.NonlinearFactor
+        Empty when no DOF has finite limits.
+    """
+    if not (np.isfinite(sigma) and sigma > 0):
+        raise InputError(f"expected a positive sigma, got {sigma!r}", None, "sigma")
+    names = model.dof_names if names is None else list(names)
+    idx = np.array([model.dof_index(n) for n in names
+                    if np.all(np.isfinite(model.dof_limits[model.dof_index(n)]))], dtype=int)
+    if len(idx) == 0:
+        return []
+    lim = np.asarray(model.dof_limits, float)[idx]
+    return [gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(len(idx)), [dofs_key],
+                               _DofLimitError(dofs_key, model.n_dofs, idx, lim[:, 0], lim[:, 1],
+                                              float(sigma)))]
+
+
 def dof_prior_factors(model: ArticulatedModel, dofs_key: int,
                       priors: str | Mapping | None) -> list[gtsam.NonlinearFactor]:
     """Gaussian priors on some DOFs, as one factor on ``dofs_key``.

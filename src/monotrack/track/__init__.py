@@ -27,7 +27,12 @@ from monotrack.track._run import (
     smooth_tracked,
     track_video,
 )
-from monotrack.track._tracker import FrameResult, TrackedSurfacePoint, Tracker, TrackerConfig
+from monotrack.track._tracker import (
+    FrameResult,
+    TrackedSurfacePoint,
+    Tracker,
+    TrackerConfig,
+)
 
 __all__ = [
     "DEFAULT_PRIOR_SIGMA",

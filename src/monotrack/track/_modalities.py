@@ -342,6 +342,8 @@ class LimbModality:
                           for n in model.part_names]
         self._band_cache: tuple | None = None
         self._mask_image_cache: tuple | None = None
+        #: indices of the parts whose limbs are matched (None: all; the others occlude only)
+        self.parts: set[int] | None = None
 
     def matches(self, image: np.ndarray, kin, depth: np.ndarray | None,
                 widen: float = 1.0, mask: np.ndarray | None = None
@@ -356,6 +358,8 @@ class LimbModality:
                              f"{np.shape(mask)}", field="mask")
         segs_all, owner, ends, offsets = [], [], [], []
         for i, name in enumerate(self.model.part_names):
+            if self.parts is not None and i not in self.parts:
+                continue  # an occluder only (TrackerConfig.measured_parts)
             G = kin.cam_T_parts[i]
             V_cam = self._vertices[i] @ G[:3, :3].T + G[:3, 3]
             adj = self._adjacency[i]

@@ -33,7 +33,13 @@ import numpy as np
 from monotrack.camera import Camera
 from monotrack.errors import InputError
 from monotrack.io import open_video
-from monotrack.io._outputs import FolderLock, output_dir, output_file, save_npy, write_text
+from monotrack.io._outputs import (
+    FolderLock,
+    output_dir,
+    output_file,
+    save_npy,
+    write_text,
+)
 from monotrack.model import ArticulatedModel
 from monotrack.solve import EdgeMatch, PointMatch
 from monotrack.track._tracker import FrameResult, Tracker, TrackerConfig
@@ -717,7 +723,9 @@ def _finish(out: Path, model, mode: str, lag, meta: dict, summary: dict | None) 
         smooth_tracked(out, model, mode, lag, out=out, progress=False, _locked=True)
         meta = {**meta, "done": True}
         write_text(out / "track.json", json.dumps(meta, indent=2) + "\n")
-    from monotrack.biomech import track_angles  # angles.csv beside poses.csv: docs/report.md
+    from monotrack.biomech import (
+        track_angles,  # angles.csv beside poses.csv: docs/report.md
+    )
 
     track_angles(out, model)
     return summary if summary is not None else dict(meta.get("summary", {}))

@@ -48,7 +48,14 @@ from monotrack.features import (
 )
 from monotrack.model import ArticulatedModel
 from monotrack.render import render
-from monotrack.solve import EdgeMatch, PointMatch, frame_factors, localize
+from monotrack.solve import (
+    EdgeMatch,
+    PointMatch,
+    dof_limit_factors,
+    frame_factors,
+    localize,
+)
+from monotrack.solve._localize import _prior_factor
 from monotrack.solve.motion import Q, X
 from monotrack.track._estimator import (
     FrameState,
@@ -260,6 +267,12 @@ class TrackerConfig:
         view and only reported); a lower body's default is both knees' flexion
         (``knee_flexion_r``, ``knee_flexion_l``). A model without any of them requires all its
         DOFs.
+    measured_parts : "auto", "all" or tuple of str
+        The parts whose texture points and limbs are matched. ``"auto"``: every part, except
+        for a lower body (parts suffixed ``_r`` / ``_l``), the pelvis and the leg nearer the
+        camera at the first frame: the far leg, behind the near one and the bicycle, is an
+        occluder in the Z-buffer, its DOFs held at their last value inside their limits and
+        reported as not measured (docs/tracker.md, "A lower body").
     skip_repeated_frames : bool
         A frame whose pixels equal the previous frame's (a frozen camera, a duplicated frame
         of a variable-frame-rate video) measures nothing: it is ``predicted`` (the body moved,
@@ -321,6 +334,7 @@ class TrackerConfig:
     max_position_sigma_m: float = 0.05
     max_dof_sigma_deg: float = 20.0
     required_dofs: tuple[str, ...] = ("knee_flexion",)
+    measured_parts: str | tuple[str, ...] = "auto"
     skip_repeated_frames: bool = True
     seed: int = 0
 
@@ -358,6 +372,11 @@ class TrackerConfig:
                 np.isfinite(self.dof_limit_margin_deg) and self.dof_limit_margin_deg >= 0):
             raise InputError(f"expected a number >= 0, got {self.dof_limit_margin_deg!r}",
                              field="dof_limit_margin_deg")
+        mp = self.measured_parts
+        if not (mp in ("auto", "all") or (isinstance(mp, (tuple, list)) and mp
+                                           and all(isinstance(n, str) for n in mp))):
+            raise InputError(f"expected 'auto', 'all' or a tuple of part names, got {mp!r}",
+                             field="measured_parts")
         if not (isinstance(self.required_dofs, (tuple, list))
                 and all(isinstance(n, str) for n in self.required_dofs)):
             raise InputError(f"expected a tuple of DOF names, got {self.required_dofs!r}",
@@ -549,9 +568,13 @@ class Tracker:
         self._root_centroid = root_v.mean(axis=0)
         self._root_axis = np.linalg.svd(root_v - self._root_centroid, full_matrices=False)[2][0]
         names = c.required_dofs
-        if names == TrackerConfig().required_dofs and "knee_flexion" not in model.dof_names:
-            # a lower body (suffixed DOFs): both knees' flexion
-            names = tuple(n for n in model.dof_names if n.startswith("knee_flexion_"))
+        self._near_leg_default = (names == TrackerConfig().required_dofs
+                                  and "knee_flexion" not in model.dof_names
+                                  and {"knee_flexion_r", "knee_flexion_l"} <= set(model.dof_names)
+                                  and {"hip_center_r", "hip_center_l"} <= set(model.landmarks))
+        if self._near_leg_default:
+            # a lower body: the knee of the leg nearer the camera (chosen at initialize())
+            names = ("knee_flexion_r",)
         req = [model.dof_index(n) for n in names if n in model.dof_names]
         if c.required_dofs != TrackerConfig().required_dofs and len(req) < len(c.required_dofs):
             unknown = [n for n in c.required_dofs if n not in model.dof_names]
@@ -559,6 +582,78 @@ class Tracker:
                              field="required_dofs")
         # the default (knee flexion) on a model without it: all its DOFs are required
         self._required = np.array(req if req else range(model.n_dofs), dtype=int)
+        mp = c.measured_parts
+        if isinstance(mp, (tuple, list)):
+            unknown = [n for n in mp if n not in model.part_names]
+            if unknown:
+                raise InputError(f"unknown part {unknown[0]!r}; the model has "
+                                 f"{model.part_names}", field="measured_parts")
+            self._measured = [model.part_index(n) for n in mp]
+        else:
+            self._measured = list(range(len(model.part_names)))
+        self._set_held()
+
+    def _set_held(self) -> None:
+        """The DOFs a frame need not measure are held inside their limits by one-sided priors
+        (:func:`~monotrack.solve.dof_limit_factors`); those that move no measured part are
+        also held at their last value (:meth:`_held_factors`)."""
+        req = {self.model.dof_names[i] for i in self._required}
+        self._held_names = [n for n in self.model.dof_names if n not in req]
+        m = self.model
+        moving = {name for i in self._measured for name in m.chain(m.part_names[i])}
+        self._unmeasured_dofs = np.array([j for j, n in enumerate(m.dof_names)
+                                          if n not in moving], dtype=int)
+        self.limbs.parts = None if len(self._measured) == len(m.part_names) else set(
+            self._measured)
+
+    def _reported(self, state: FrameState) -> FrameState:
+        """The state as reported: the DOFs that move no measured part (a lower body's far leg)
+        carry the covariance of what is known of them — uniform over their limits (velocity:
+        the range in half a second), uncorrelated — not the hold that kept them still."""
+        idx = self._unmeasured_dofs
+        if not len(idx) or state.covariance is None:
+            return state
+        k = self.model.n_dofs
+        d = 6 + k
+        cov = np.array(state.covariance, float, copy=True)
+        lo, hi = self.model.widened_limits(0.0)
+        width = np.where(np.isfinite(hi - lo), hi - lo, np.pi)[idx]
+        for j, var in ((6 + idx, width ** 2 / 12.0), (d + 6 + idx, (width / 0.5) ** 2 / 12.0)):
+            if j.max() >= cov.shape[0]:
+                continue
+            cov[j, :] = 0.0
+            cov[:, j] = 0.0
+            cov[j, j] = var
+        return state._replace(covariance=cov)
+
+    def _held_factors(self, frame: int) -> list:
+        out = []
+        if self._held_names:
+            out += dof_limit_factors(self.model, Q(frame), self._held_names)
+        if len(self._unmeasured_dofs) and self._last_good_state is not None:
+            idx = self._unmeasured_dofs
+            held = self._last_good_state.dofs[idx]
+            out.append(_prior_factor(Q(frame), self.model.n_dofs, idx, held,
+                                     np.full(len(idx), np.radians(2.0))))
+        return out
+
+    def _choose_near_leg(self, pose: gtsam.Pose3, dofs: np.ndarray) -> None:
+        """A lower body's required knee: the leg whose hip is nearer the camera."""
+        if not self._near_leg_default:
+            return
+        depth = {}
+        for sfx in ("_r", "_l"):
+            lm = self.model.landmarks[f"hip_center{sfx}"]
+            depth[sfx] = float(self.model.transform_points(lm.part, lm.point[None], pose,
+                                                           dofs)[0, 2])
+        near = min(depth, key=depth.get)
+        self._required = np.array([self.model.dof_index(f"knee_flexion{near}")], dtype=int)
+        if self.config.measured_parts == "auto":
+            self._measured = [i for i, n in enumerate(self.model.part_names)
+                              if not n.endswith(("_r", "_l")) or n.endswith(near)]
+        self._set_held()
+        self.log.append(f"near leg {near[1:]}: knee_flexion{near} required for tracked "
+                        f"(hip depths {depth['_r']:.3f} / {depth['_l']:.3f} m)")
 
     # ------------------------------------------------------------------------ geometry helpers
     def limb_matches(self, image: np.ndarray, cam_T_model, dofs,
@@ -685,7 +780,10 @@ class Tracker:
         return np.array([c if m.sigma_px is None else m.sigma_px for m in edge_matches], float)
 
     def _texture_mask(self, rendering) -> np.ndarray:
-        m = rendering.mask.astype(np.uint8)
+        m = rendering.mask
+        if len(self._measured) < len(self.model.part_names):
+            m = m & np.isin(rendering.part_id, self._measured)
+        m = m.astype(np.uint8)
         r = self.config.point_margin_px
         out = cv2.erode(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
                         ).astype(bool)
@@ -991,6 +1089,7 @@ class Tracker:
         """
         t0 = _time.perf_counter()
         c = self.config
+        self._choose_near_leg(cam_T_model, np.asarray(dofs, float))
         self._previous_image = _image_digest(image)
         mask = self._use_detection(detection)
         kp = self.keypoints.matches(detection) if self.keypoints is not None else []
@@ -1077,7 +1176,7 @@ class Tracker:
                         + f"; {len(pts)} texture points"
                         + ("" if status == "tracked" else
                            "; not confirmed: " + (verdict[-1] if verdict else "too few matches")))
-        return FrameResult(frame, state, status, 0, len(edge_matches), 0, tried,
+        return FrameResult(frame, self._reported(state), status, 0, len(edge_matches), 0, tried,
                            self._rms_px(state, (), edge_matches), [], edge_matches,
                            _time.perf_counter() - t0, [], kp if chosen is not None else [],
                            "" if status == "tracked" else (verdict[-1] if verdict else
@@ -1271,12 +1370,13 @@ class Tracker:
                 self.log.append(f"frame {frame}: not measured ({exc})")
                 quality_ok = False
         candidates = []
+        held = self._held_factors(frame)
         if quality_ok:
             guess = (loc.cam_T_model, loc.dofs) if loc is not None else (centre.pose,
                                                                          centre.dofs)
-            candidates.append((factors + kp_factors, guess))
+            candidates.append((factors + kp_factors + held, guess))
         if kp_factors:
-            candidates.append((kp_factors, (centre.pose, centre.dofs)))
+            candidates.append((kp_factors + held, (centre.pose, centre.dofs)))
         verdict: list[str] = []
         state, chosen = self.estimator.add_frame_first_accepted(
             frame, candidates, lambda st: self._plausible(st, kp, mask, pred, verdict))
@@ -1308,7 +1408,7 @@ class Tracker:
             self._renew(frame, image, rendering)
         else:
             self.points.frame = frame  # keep the renewal schedule's clock
-        return FrameResult(frame, state, status, len(pm), len(em), n_pt_tried, n_limb_tried,
+        return FrameResult(frame, self._reported(state), status, len(pm), len(em), n_pt_tried, n_limb_tried,
                            self._rms_px(state, pm, em), pm, em, _time.perf_counter() - t0,
                            tracks, kp if chosen is not None else [],
                            "" if status == "tracked" else (verdict[-1] if verdict else
@@ -1323,7 +1423,7 @@ class Tracker:
         self._last_rendering = self._render_state(state)
         self.points.frame = frame  # keep the renewal schedule's clock
         self.log.append(f"frame {frame}: not tracked: {reason}")
-        return FrameResult(frame, state, status, 0, 0, 0, 0, float("nan"), [], [],
+        return FrameResult(frame, self._reported(state), status, 0, 0, 0, 0, float("nan"), [], [],
                            _time.perf_counter() - t0, [], [], reason)
 
     def _reinitialize(self, frame: int, image: np.ndarray, t0: float, detection=None,
@@ -1494,7 +1594,9 @@ class Tracker:
                     self._last_good_state.velocity, self._last_good_state.covariance),
                 "config": asdict(self.config), "dof_names": self.model.dof_names,
                 "keypoints": None if self.keypoints is None else self.keypoints.state(),
-                "previous_image": self._previous_image}
+                "previous_image": self._previous_image,
+                "required": [self.model.dof_names[i] for i in self._required],
+                "measured": [self.model.part_names[i] for i in self._measured]}
 
     def load_state_dict(self, d: dict) -> None:
         """Continue from :meth:`state_dict` (the same model, camera and config)."""
@@ -1526,3 +1628,9 @@ class Tracker:
         if self.keypoints is not None:
             self.keypoints.load_state(d.get("keypoints"))
         self._previous_image = d.get("previous_image")
+        if d.get("required"):  # a lower body's near knee, chosen at the first frame
+            self._required = np.array([self.model.dof_index(n) for n in d["required"]],
+                                      dtype=int)
+            self._measured = [self.model.part_index(n) for n in d.get("measured", [])] or \
+                self._measured
+            self._set_held()
