@@ -1,12 +1,21 @@
 """Synthetic pedalling sequences with exact ground truth (``monotrack synth``).
 
-Owns the scenes (:class:`PedalScene`: a two-link model driven by a crank, its camera), the
+Owns the scenes (:class:`PedalScene`: a two-link model driven by a crank, its camera;
+:class:`CyclistScene`: a lower-body model pedalling a :class:`BicycleGeometry` bicycle), the
 surface texture (:class:`SolidTexture`), image formation (texture, shading, blur, noise) and the
 sequence writer (:func:`write_sequence`: video or PNG frames, ``truth.csv``, ``init.json``,
 ``camera.json``, ``meta.json``, a copy of the model). Rendering itself is
 :mod:`monotrack.render`.
 """
-from monotrack.synth._scenes import SCENES, PedalScene, SceneParams, cycling_camera, make_scene
+from monotrack.synth._bicycle import BICYCLE_ALBEDO, BicycleGeometry, bicycle_meshes
+from monotrack.synth._cyclist import CadenceProfile, CyclistParams, CyclistScene
+from monotrack.synth._scenes import (
+    SCENES,
+    PedalScene,
+    SceneParams,
+    cycling_camera,
+    make_scene,
+)
 from monotrack.synth._sequence import (
     OUTPUTS,
     SynthConfig,
@@ -17,13 +26,19 @@ from monotrack.synth._sequence import (
 from monotrack.synth._texture import SolidTexture
 
 __all__ = [
+    "BICYCLE_ALBEDO",
     "OUTPUTS",
-    "PedalScene",
     "SCENES",
+    "BicycleGeometry",
+    "CadenceProfile",
+    "CyclistParams",
+    "CyclistScene",
+    "PedalScene",
     "SceneParams",
     "SolidTexture",
     "SynthConfig",
     "Synthesizer",
+    "bicycle_meshes",
     "cycling_camera",
     "default_model_path",
     "make_scene",

@@ -1,0 +1,222 @@
+"""The cyclist scene: bicycle geometry and the exact pedalling kinematics of the lower body."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from monotrack.model import load_model
+from monotrack.synth import BicycleGeometry, CadenceProfile, CyclistParams, CyclistScene
+from monotrack.synth._cyclist import _euler3, _two_axis
+from monotrack.transforms import rotation_about_axis
+
+BODY = Path(__file__).resolve().parents[1] / "data" / "models" / "lower_body"
+LEG = Path(__file__).resolve().parents[1] / "data" / "models" / "leg"
+FPS = 30.0
+
+
+@pytest.fixture(scope="module")
+def body():
+    return load_model(BODY)
+
+
+@pytest.fixture(scope="module")
+def scene(body):
+    return CyclistScene(body, CadenceProfile.draw([7, 4], 20.0))
+
+
+@pytest.fixture(scope="module")
+def sequence(scene):
+    """20 s at 30 fps: times, poses, DOFs and every landmark in the world frame."""
+    t = np.arange(int(20 * FPS)) / FPS
+    T, q = scene.poses(t)
+    m = scene.model
+    names = list(m.landmarks)
+    part = np.array([m.part_index(m.landmarks[n].part) for n in names])
+    pts = np.array([m.landmarks[n].point for n in names])
+    world = np.array([m.points_cam(m.kinematics(T[i], q[i]), part, pts) for i in range(len(t))])
+    return t, T, q, {n: world[:, j] for j, n in enumerate(names)}
+
+
+def test_pedal_spindles_on_their_crank_circles(scene, sequence):
+    t, _, _, lms = sequence
+    g = scene.bike
+    phi = scene.crank_angle(t)
+    for sfx, y, a in (("_r", -g.pedal_y, phi), ("_l", g.pedal_y, phi + np.pi)):
+        P = lms["pedal_spindle" + sfx]
+        np.testing.assert_allclose(P[:, 1], y, atol=1e-9)
+        np.testing.assert_allclose(np.hypot(P[:, 0], P[:, 2]), g.crank_length, atol=1e-9)
+        # at the crank's angle from top dead centre, forwards at the top
+        np.testing.assert_allclose(P[:, 0], g.crank_length * np.sin(a), atol=1e-9)
+        np.testing.assert_allclose(P[:, 2], g.crank_length * np.cos(a), atol=1e-9)
+
+
+def test_cranks_are_opposed(sequence):
+    _, _, _, lms = sequence
+    R, L = lms["pedal_spindle_r"], lms["pedal_spindle_l"]
+    np.testing.assert_allclose(L[:, [0, 2]], -R[:, [0, 2]], atol=1e-9)
+    assert np.ptp(R[:, 0]) > 0.3  # the cranks do turn
+
+
+def test_pelvis_sways_about_its_rest_point_above_the_saddle(scene, sequence):
+    _, T, _, lms = sequence
+    p = scene.params
+    d = lms["mid_hip"] - scene.mid_hip_world0
+    assert np.all(np.abs(d) <= np.array(p.pelvis_sway) + 1e-12)
+    assert np.all(np.ptp(d, axis=0) > np.array(p.pelvis_sway))  # it sways on every axis
+    saddle = np.array(scene.bike.saddle_top)
+    np.testing.assert_allclose(scene.mid_hip_world0 - saddle,
+                               [-p.saddle_offset_x, 0.0, p.saddle_drop], atol=1e-12)
+    # orientation: the tilt about Y plus rocking bounded by the amplitudes
+    tilt = np.degrees(np.arctan2(T[:, 0, 2], T[:, 2, 2]))
+    bound = p.pelvis_pitch_deg + p.pelvis_roll_deg + p.pelvis_yaw_deg
+    assert np.all(np.abs(tilt - p.pelvis_tilt_deg) <= bound)
+    # the seat line passes through the bottom bracket
+    seat = scene.bike.seat_direction
+    np.testing.assert_allclose(np.cross(scene.mid_hip_world0, seat), 0.0, atol=1e-12)
+
+
+def test_ankle_on_its_toe_down_law_and_knee_solves_the_distance(scene, sequence):
+    t, _, q, lms = sequence
+    phi = scene.crank_angle(t)
+    for side, sfx in (("right", "_r"), ("left", "_l")):
+        np.testing.assert_allclose(lms["ankle_center" + sfx],
+                                   scene.ankle_target_at(phi, side), atol=1e-9)
+    # the saddle rule: knee flexion is the chosen minimum at the most extended point
+    kf = q[:, scene.model.dof_index("knee_flexion_r")]
+    assert abs(np.degrees(kf.min()) - scene.params.min_knee_flexion_deg) < 0.5
+    assert np.degrees(kf.max()) > 100.0
+
+
+def test_dofs_within_limits_over_a_whole_sequence(scene, sequence):
+    _, _, q, _ = sequence
+    m = scene.model
+    assert m.limit_violations(q.min(axis=0)) == []
+    assert m.limit_violations(q.max(axis=0)) == []
+    # every DOF moves (nothing is frozen at 0)
+    assert np.all(np.ptp(q, axis=0) > np.radians(1.0))
+
+
+def test_left_leg_mirrors_the_right_half_a_turn_later(body):
+    params = CyclistParams(pelvis_sway=(0.003, 0.0, 0.004), pelvis_roll_deg=0.0,
+                           pelvis_yaw_deg=0.0)
+    sc = CyclistScene(body, CadenceProfile((0.0,), (60.0,)), params)
+    phi = np.radians(np.arange(0.0, 360.0, 15.0))
+    _, q_now = sc.poses_at(phi)
+    _, q_half = sc.poses_at(phi + np.pi)
+    names = body.dof_names
+    for n in names:
+        if n.endswith("_r"):
+            # the pelvis's X/Z sway and pitch repeat every half turn, so the two legs are
+            # mirror images half a turn apart
+            np.testing.assert_allclose(q_half[:, names.index(n[:-2] + "_l")],
+                                       q_now[:, names.index(n)], atol=1e-9)
+
+
+def test_cadence_within_bounds_and_not_periodic():
+    prof = CadenceProfile.draw([3, 4], 60.0, rpm_range=(50.0, 110.0))
+    t = np.linspace(0.0, 60.0, 60001)
+    rpm = prof.rpm(t)
+    assert rpm.min() >= 50.0 and rpm.max() <= 110.0
+    assert np.ptp(rpm) > 20.0
+    # the crank angle is the integral of the cadence (central differences)
+    phi = prof.crank_angle(t)
+    dphi = np.gradient(phi, t)[1:-1]
+    np.testing.assert_allclose(dphi, 2 * np.pi / 60.0 * rpm[1:-1], rtol=1e-6)
+    # crank turns do not repeat: their durations spread
+    turns = np.interp(2 * np.pi * np.arange(1, int(phi[-1] / (2 * np.pi))), phi, t)
+    periods = np.diff(turns)
+    assert periods.std() > 0.05 and periods.max() - periods.min() > 0.2
+    # continuous and smooth at the knots
+    for k in prof.knot_times[1:-1]:
+        e = 1e-7
+        assert abs(prof.rpm(k + e) - prof.rpm(k - e)) < 1e-4
+        assert abs(prof.crank_angle(k + e) - prof.crank_angle(k - e)) < 1e-5
+
+
+def test_constant_cadence_is_linear():
+    prof = CadenceProfile((0.0,), (90.0,), phase0_deg=30.0)
+    t = np.linspace(-1.0, 5.0, 13)
+    np.testing.assert_allclose(prof.crank_angle(t), math.radians(30.0) + 3 * np.pi * t,
+                               atol=1e-12)
+
+
+def test_cadence_is_seeded():
+    a = CadenceProfile.draw([1, 4], 30.0)
+    assert a == CadenceProfile.draw([1, 4], 30.0)
+    assert a != CadenceProfile.draw([2, 4], 30.0)
+
+
+def test_scene_is_deterministic(body, scene):
+    other = CyclistScene(body, CadenceProfile.draw([7, 4], 20.0))
+    t = np.array([0.0, 1.3, 7.7])
+    for x, y in zip(scene.poses(t), other.poses(t)):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_bike_poses_follow_crank_and_feet(scene, sequence):
+    t, T, q, lms = sequence
+    sel = slice(0, 60, 7)
+    poses = scene.bike_poses(t[sel], T[sel], q[sel])
+    g = scene.bike
+    for key, sfx, side in (("pedal_r", "_r", "right"), ("pedal_l", "_l", "left")):
+        np.testing.assert_allclose(poses[key][:, :3, 3], lms["pedal_spindle" + sfx][sel],
+                                   atol=1e-9)
+        # the crankset frame carries the pedal centre
+        crank = poses["crankset"]
+        P = np.einsum("nij,j->ni", crank[:, :3, :3], g.pedal_spindle_crankset(side))
+        np.testing.assert_allclose(P, lms["pedal_spindle" + sfx][sel], atol=1e-9)
+    np.testing.assert_allclose(poses["wheel_rear"][:, :3, 3], g.rear_axle[None].repeat(9, 0))
+    np.testing.assert_array_equal(poses["frame"], np.tile(np.eye(4), (9, 1, 1)))
+
+
+def test_bicycle_geometry_is_consistent():
+    from monotrack.synth import bicycle_meshes
+
+    g = BicycleGeometry()
+    # both wheels touch the same ground plane
+    assert g.rear_axle[2] == pytest.approx(g.front_axle[2])
+    assert g.rear_axle[2] + g.bb_height == pytest.approx(g.wheel_radius)
+    assert np.linalg.norm(g.rear_axle) == pytest.approx(g.chainstay)
+    assert 0.95 < g.front_axle[0] - g.rear_axle[0] < 1.05  # a road bike's wheelbase
+    meshes = bicycle_meshes(g)
+    for group in meshes.values():
+        for _, mesh in group:
+            assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
+    V = np.asarray(meshes["wheel_rear"][0][1].vertices)
+    assert np.hypot(V[:, 0], V[:, 2]).max() == pytest.approx(g.wheel_radius, abs=1e-3)
+
+
+def test_euler_and_two_axis_solves_are_exact():
+    rng = np.random.default_rng(5)
+    for axes in (np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]], float),
+                 np.array([[0, -1, 0], [-1, 0, 0], [0, 0, -1]], float)):
+        for _ in range(20):
+            th = rng.uniform(-1.2, 1.2, 3)
+            R = (rotation_about_axis(axes[0], th[0]) @ rotation_about_axis(axes[1], th[1])
+                 @ rotation_about_axis(axes[2], th[2]))
+            np.testing.assert_allclose(_euler3(axes, R), th, atol=1e-12)
+            s = rng.normal(size=3)
+            s /= np.linalg.norm(s)
+            v = rotation_about_axis(axes[0], th[0]) @ rotation_about_axis(axes[1], th[1]) @ s
+            t1, t2 = _two_axis(axes[0], axes[1], s, v)
+            got = rotation_about_axis(axes[0], t1) @ rotation_about_axis(axes[1], t2) @ s
+            np.testing.assert_allclose(got, v, atol=1e-12)
+
+
+def test_rejects_a_model_without_the_lower_body():
+    leg = load_model(LEG)
+    with pytest.raises(ValueError, match="mid_hip"):
+        CyclistScene(leg, CadenceProfile((0.0,), (60.0,)))
+
+
+def test_rejects_bad_cadence_knots():
+    with pytest.raises(ValueError, match="increasing"):
+        CadenceProfile((0.0, 0.0), (60.0, 70.0))
+    with pytest.raises(ValueError, match="same length"):
+        CadenceProfile((0.0, 1.0), (60.0,))
+    with pytest.raises(ValueError, match="low <= high"):
+        CadenceProfile.draw(0, 10.0, rpm_range=(100.0, 50.0))
