@@ -218,3 +218,32 @@ def test_bad_dofs_raise(leg):
         render(leg, CAM, _side_pose(), [0.1, 0.2])
     with pytest.raises(ValueError, match="shape"):
         render(leg, CAM, np.eye(3), None)
+
+
+def test_extra_meshes_share_the_zbuffer(leg):
+    T = _side_pose()
+    q = [0.8, 0.05, 0.02]
+    alone = render(leg, CAM, T, q)
+    none = render(leg, CAM, T, q, extra_meshes=[])
+    np.testing.assert_array_equal(alone.pixels, none.pixels)
+    np.testing.assert_array_equal(alone.flat("depth"), none.flat("depth"))
+    z = alone.flat("depth")
+    box = trimesh.creation.box(extents=(0.5, 0.04, 0.01))  # wider than the leg
+    mid = alone.flat("points_cam")[len(z) // 2]
+    n = len(leg.part_names)
+    for dz, in_front in ((-0.2, True), (0.3, False)):
+        pose = np.eye(4)
+        pose[:3, 3] = mid + [0.0, 0.0, dz]
+        r = render(leg, CAM, T, q, extra_meshes=[(box, pose)])
+        assert r.cam_T_parts.shape == (n + 1, 4, 4)
+        u, v = CAM.project(mid[None])[0][0].round().astype(int)
+        assert (r.part_id[v, u] == n) == in_front
+        covered = r.part_id == n
+        assert covered.any()
+        # the box's surface points are in its own frame, on its faces
+        pm = r.points_model[covered]
+        assert np.all(np.abs(pm) <= np.array([0.25, 0.02, 0.005]) + 1e-9)
+        shade = lambert_shading(leg, r)
+        assert shade.shape == r.pixels.shape and np.all((shade >= 0) & (shade <= 1))
+    with pytest.raises(ValueError, match=r"extra_meshes\[0\]"):
+        render(leg, CAM, T, q, extra_meshes=[(box, np.eye(3))])

@@ -220,3 +220,158 @@ def test_rejects_bad_cadence_knots():
         CadenceProfile((0.0, 1.0), (60.0,))
     with pytest.raises(ValueError, match="low <= high"):
         CadenceProfile.draw(0, 10.0, rpm_range=(100.0, 50.0))
+
+
+# ---------------------------------------------------------------------------- rendering
+SIZE = (320, 240)
+N_FRAMES = 5
+RIGHT = ("thigh_r", "shank_r", "foot_r")
+LEFT = ("thigh_l", "shank_l", "foot_l")
+
+
+def _fill(camera, meshes_and_poses, sub: int = 5) -> np.ndarray:
+    """Silhouette of posed meshes drawn by OpenCV on a finer grid (independent of render)."""
+    import cv2
+
+    H, W = camera.height, camera.width
+    fine = np.zeros((H * sub, W * sub), np.uint8)
+    for mesh, T in meshes_and_poses:
+        V = np.asarray(mesh.vertices, float) @ T[:3, :3].T + T[:3, 3]
+        px, valid = camera.project(V)
+        assert valid.all()
+        px_fine = (px + 0.5) * sub - 0.5
+        for tri in np.round(px_fine[np.asarray(mesh.faces)] * 16).astype(np.int32):
+            cv2.fillConvexPoly(fine, tri, 1, lineType=cv2.LINE_8, shift=4)
+    c = sub // 2
+    return fine[c::sub, c::sub].astype(bool)
+
+
+@pytest.fixture(scope="module")
+def cyclist_seq(tmp_path_factory):
+    from monotrack.synth import SynthConfig, write_sequence
+
+    out = tmp_path_factory.mktemp("cyclist")
+    cfg = SynthConfig(scene="cyclist", frames=N_FRAMES, fps=60.0, seed=3, width=SIZE[0],
+                      height=SIZE[1], noise_sigma=0.0, output="png")
+    meta = write_sequence(cfg, out, workers=1)
+    return out, cfg, meta
+
+
+def test_cyclist_truth_round_trips(cyclist_seq):
+    import csv
+
+    from monotrack.camera import load_camera
+    from monotrack.synth import make_synthesizer
+    from monotrack.transforms import pose3_from_rvec_tvec
+
+    out, cfg, meta = cyclist_seq
+    with open(out / "truth.csv") as f:
+        rows = list(csv.reader(f))
+    model = load_model(out / "model")
+    assert rows[0] == ["frame", "time", "rx", "ry", "rz", "tx", "ty", "tz", *model.dof_names]
+    assert len(model.dof_names) == 16 and len(rows) == N_FRAMES + 1
+    synth = make_synthesizer(cfg)
+    times = np.array([float(r[1]) for r in rows[1:]])
+    T, Q = synth.truth(times)
+    cam = load_camera(out / "camera.json")
+    assert (cam.width, cam.height) == SIZE
+    cam_T_world = np.array(meta["camera"]["cam_T_world"])
+    world_T_cam = np.linalg.inv(cam_T_world)
+    L = meta["scene"]["bicycle"]["crank_length"]
+    for k, r in enumerate(rows[1:]):
+        vals = [float(x) for x in r[2:]]
+        P = pose3_from_rvec_tvec(vals[:3], vals[3:6]).matrix()
+        np.testing.assert_allclose(P, T[k], atol=1e-12)
+        np.testing.assert_array_equal(np.array(vals[6:]), Q[k])
+        # the written files alone put both pedal spindles on their crank circles
+        for sfx in ("_r", "_l"):
+            lm = model.landmarks["pedal_spindle" + sfx]
+            p = world_T_cam[:3, :3] @ model.transform_points(lm.part, lm.point[None], P,
+                                                             vals[6:])[0] + world_T_cam[:3, 3]
+            assert np.hypot(p[0], p[2]) == pytest.approx(L, abs=1e-9)
+
+
+def test_meta_records_bike_and_cadence(cyclist_seq):
+    import csv
+
+    out, _, meta = cyclist_seq
+    sc = meta["scene"]
+    assert sc["bicycle"]["crank_length"] == 0.1725
+    assert sc["bicycle"]["saddle_top"][2] > 0.5
+    assert meta["config"]["clothing"] == "tights"
+    assert meta["config"]["cadence_range"] == [50.0, 110.0]
+    prof = CadenceProfile(tuple(sc["cadence"]["knot_times_s"]), tuple(sc["cadence"]["knot_rpm"]),
+                          sc["cadence"]["phase0_deg"])
+    assert all(50.0 <= c <= 110.0 for c in prof.knot_rpm)
+    with open(out / "crank.csv") as f:
+        rows = list(csv.reader(f))[1:]
+    t = np.array([float(r[1]) for r in rows])
+    np.testing.assert_array_equal(prof.crank_angle(t), [float(r[2]) for r in rows])
+    np.testing.assert_array_equal(prof.rpm(t), [float(r[3]) for r in rows])
+    assert {m["group"] for m in sc["meshes"]} == {"frame", "crankset", "pedal_r", "pedal_l",
+                                                  "wheel_front", "wheel_rear"}
+
+
+def test_near_leg_occludes_the_frame_and_the_far_leg_is_partly_hidden(cyclist_seq):
+    import cv2
+
+    from monotrack.render import render
+    from monotrack.synth import make_synthesizer
+
+    _, cfg, _ = cyclist_seq
+    synth = make_synthesizer(cfg)
+    model = synth.model
+    cam = synth.render_camera
+    times = synth.frame_times()
+    T, Q = synth.truth(times)
+    n = len(model.part_names)
+    tube = [j for j, (g, m, _, _) in enumerate(synth.bike_meshes) if m == "frame"]
+    right = [model.part_index(p) for p in RIGHT]
+    left = [model.part_index(p) for p in LEFT]
+    overlap_won, overlap_all, far_seen, far_all, far_by_bike = 0, 0, 0, 0, 0
+    for k in range(N_FRAMES):
+        extras = synth.extra_meshes(times[k], T[k], Q[k])
+        kin = model.kinematics(T[k], Q[k])
+        r = render(model, cam, T[k], Q[k], extra_meshes=extras)
+        pid = r.part_id
+        near = _fill(cam, [(model.parts[p].mesh, kin.cam_T_parts[model.part_index(p)])
+                           for p in RIGHT])
+        far = _fill(cam, [(model.parts[p].mesh, kin.cam_T_parts[model.part_index(p)])
+                          for p in LEFT])
+        frame = _fill(cam, [extras[j] for j in tube])
+        # away from silhouette edges (where the two rasterisers may round differently)
+        core = cv2.erode((near & frame).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        overlap_all += int(core.sum())
+        overlap_won += int(np.isin(pid[core], right).sum())
+        core_far = cv2.erode(far.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        far_all += int(core_far.sum())
+        far_seen += int(np.isin(pid[core_far], left).sum())
+        far_by_bike += int((pid[core_far] >= n).sum())
+    assert overlap_all > 100  # the near leg does cross the frame's tubes
+    assert overlap_won / overlap_all > 0.99
+    assert far_all > 500
+    assert 0.05 < far_by_bike / far_all and 0.2 < far_seen / far_all < 0.95
+
+
+def test_frames_show_bike_and_body(cyclist_seq):
+    import cv2
+
+    out, _, _ = cyclist_seq
+    img = cv2.imread(str(out / "frames" / "00000.png"), cv2.IMREAD_GRAYSCALE)
+    assert img.shape == (SIZE[1], SIZE[0])
+    # dark tights, mid-grey frame and light background are all there
+    assert (img < 60).mean() > 0.02 and ((img > 100) & (img < 200)).mean() > 0.02
+    assert (img > 225).mean() > 0.3
+
+
+@pytest.mark.parametrize("args,match", [
+    (["--scene", "cycling-leg", "--clothing", "tights"], "--clothing"),
+    (["--scene", "cyclist", "--cadence-range", "90:50"], "--cadence-range"),
+    (["--scene", "cyclist", "--cadence-range", "fast"], "--cadence-range"),
+])
+def test_cli_rejects_bad_cyclist_options(tmp_path, capsys, args, match):
+    from monotrack.cli import main
+
+    code = main(["synth", "--frames", "2", "--out", str(tmp_path / "o"), "--quiet", *args])
+    assert code == 2
+    assert match in capsys.readouterr().err

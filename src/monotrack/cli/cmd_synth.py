@@ -19,18 +19,30 @@ def _size(text: str) -> tuple[int, int]:
 FIELD_FLAGS = {"noise_sigma": "--noise", "cadence_rpm": "--cadence", "output": "--format",
                "init_translation_m": "--init-translation", "occluder_start": "--occluder",
                "occluder_width_px": "--occluder-width", "width": "--size", "height": "--size",
-               "model_path": "--model"}
+               "model_path": "--model", "cadence_range": "--cadence-range"}
+
+
+def _rpm_range(text: str) -> tuple[float, float]:
+    m = re.fullmatch(r"\s*([0-9.]+)\s*[:,]\s*([0-9.]+)\s*", text)
+    try:
+        lo, hi = float(m.group(1)), float(m.group(2))
+    except (AttributeError, ValueError):
+        raise InputError(f"expected LOW:HIGH in rpm such as 50:110, got {text!r}", None,
+                         "--cadence-range") from None
+    return lo, hi
 
 
 def register(sub) -> None:
-    from monotrack.synth import OUTPUTS, SCENES
+    from monotrack.synth import CLOTHING, OUTPUTS, SYNTH_SCENES
 
     p = sub.add_parser(
         "synth", help="render a synthetic pedalling sequence with exact ground truth",
         description="Render a synthetic pedalling sequence (dark textured tights on white, one "
                     "leg, camera on the right of the bike) and write video or PNG frames, "
                     "camera.json, model/, truth.csv, init.json and meta.json to DIR.")
-    p.add_argument("--scene", choices=SCENES, default="cycling-leg")
+    p.add_argument("--scene", choices=SYNTH_SCENES, default="cycling-leg",
+                   help="cycling-leg, pvc-pipes (one two-link model) or cyclist (the "
+                        "lower-body model on a bicycle; docs/synth.md)")
     p.add_argument("--frames", type=int, default=600, help="number of frames (default 600)")
     p.add_argument("--fps", type=float, default=60.0, help="frame rate (default 60)")
     p.add_argument("--seed", type=int, default=0,
@@ -38,7 +50,13 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
     p.add_argument("--size", default="640x480", metavar="WxH", help="image size (default 640x480)")
     p.add_argument("--cadence", type=float, default=60.0, metavar="RPM",
-                   help="crank revolutions per minute (default 60)")
+                   help="crank revolutions per minute (default 60; not the cyclist's, see "
+                        "--cadence-range)")
+    p.add_argument("--cadence-range", default=None, metavar="LOW:HIGH",
+                   help="cyclist: the non-periodic cadence's ramps stay in this range, rpm "
+                        "(default 50:110)")
+    p.add_argument("--clothing", choices=CLOTHING, default=None,
+                   help="cyclist: the body's look (default tights)")
     p.add_argument("--view", choices=("side", "oblique"), default="side")
     p.add_argument("--noise", type=float, default=2.0, metavar="SIGMA",
                    help="Gaussian sensor noise, grey levels (default 2)")
@@ -88,7 +106,9 @@ def _run(args) -> int:
                       init_translation_m=args.init_translation, init_dof_deg=args.init_dof_deg,
                       model_path=args.model, occluder_start=args.occluder,
                       occluder_frames=args.occluder_frames,
-                      occluder_width_px=args.occluder_width)
+                      occluder_width_px=args.occluder_width, clothing=args.clothing,
+                      cadence_range=None if args.cadence_range is None
+                      else _rpm_range(args.cadence_range))
     try:
         cfg.validate()
     except InputError as exc:  # name the option rather than the config field

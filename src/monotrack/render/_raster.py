@@ -12,8 +12,11 @@ looked up there is perspective-correct by construction.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import gtsam
 import numpy as np
+import trimesh
 from numpy.typing import ArrayLike
 
 from monotrack.camera import Camera
@@ -74,15 +77,20 @@ class Rendering:
     pixels : ndarray of int64, shape (m,)
         Linear indices (``v * W + u``) of the covered pixels, in increasing order; the flat
         arrays follow this order.
-    cam_T_parts : ndarray, shape (n_parts, 4, 4)
-        The kinematics used (rest model frame of each part → camera).
+    cam_T_parts : ndarray, shape (n_parts + n_extra, 4, 4)
+        The kinematics used (rest model frame of each part → camera), then the pose of each
+        extra mesh (:func:`render`'s ``extra_meshes``).
+    extra_meshes : tuple of trimesh.Trimesh
+        The extra meshes drawn in the same Z-buffer; extra mesh ``j`` has ``part_id``
+        ``n_parts + j`` and its ``points_model`` are in the mesh's own frame. Empty by default.
     """
 
     def __init__(self, shape: tuple[int, int], pixels: np.ndarray, cam_T_parts: np.ndarray,
-                 flat: dict):
+                 flat: dict, extra_meshes: tuple = ()):
         self.shape = (int(shape[0]), int(shape[1]))
         self.pixels = pixels
         self.cam_T_parts = cam_T_parts
+        self.extra_meshes = tuple(extra_meshes)
         self.image: np.ndarray | None = None
         self._flat = flat
         self._maps: dict[str, np.ndarray] = {}
@@ -128,13 +136,12 @@ class Rendering:
         return self._flat[name]
 
 
-def _part_arrays(model: ArticulatedModel, kin: Kinematics, cull: bool):
-    """Camera-frame vertices and front faces of every part, concatenated."""
+def _part_arrays(meshes, cam_T_parts: np.ndarray, cull: bool):
+    """Camera-frame vertices and front faces of every mesh, concatenated."""
     verts, faces, part_of, local, normals = [], [], [], [], []
     offset = 0
-    for i, name in enumerate(model.part_names):
-        mesh = model.parts[name].mesh
-        G = kin.cam_T_parts[i]
+    for i, mesh in enumerate(meshes):
+        G = cam_T_parts[i]
         R, t = G[:3, :3], G[:3, 3]
         V = np.asarray(mesh.vertices, dtype=float) @ R.T + t
         F = np.asarray(mesh.faces, dtype=np.int64)
@@ -155,7 +162,9 @@ def _part_arrays(model: ArticulatedModel, kin: Kinematics, cull: bool):
 
 def render(model: ArticulatedModel, camera: Camera, cam_T_model: gtsam.Pose3 | ArrayLike,
            dofs: ArrayLike | None = None, shader=None, cull_back_faces: bool = True,
-           kinematics: Kinematics | None = None) -> Rendering:
+           kinematics: Kinematics | None = None,
+           extra_meshes: Sequence[tuple[trimesh.Trimesh, ArrayLike]] | None = None
+           ) -> Rendering:
     """Rasterise an articulated model with a Z-buffer.
 
     Parameters
@@ -177,6 +186,11 @@ def render(model: ArticulatedModel, camera: Camera, cam_T_model: gtsam.Pose3 | A
     kinematics : Kinematics, optional
         Precomputed ``model.kinematics(cam_T_model, dofs)`` (then ``cam_T_model`` and ``dofs``
         are ignored).
+    extra_meshes : sequence of (trimesh.Trimesh, array-like of shape (4, 4)), optional
+        More rigid meshes drawn in the same Z-buffer, each with its ``cam_T_mesh`` (mesh frame →
+        camera): scenery such as a bicycle. Extra mesh ``j`` gets ``part_id`` ``n_parts + j``
+        (``len(model.part_names) + j``); :func:`lambert_shading` and
+        :func:`surface_barycentrics` handle them. None (default): the model alone.
 
     Returns
     -------
@@ -191,7 +205,21 @@ def render(model: ArticulatedModel, camera: Camera, cam_T_model: gtsam.Pose3 | A
     kin = kinematics if kinematics is not None else model.kinematics(cam_T_model, dofs)
     W, H = camera.width, camera.height
     rays = _ray_grid(camera)
-    V, F, N, part_of, local = _part_arrays(model, kin, cull_back_faces)
+    meshes = [model.parts[name].mesh for name in model.part_names]
+    cam_T_parts = kin.cam_T_parts
+    extras: tuple = ()
+    if extra_meshes:
+        extras = tuple(m for m, _ in extra_meshes)
+        poses = []
+        for j, (_, T) in enumerate(extra_meshes):
+            T = np.asarray(T, dtype=float)
+            if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+                raise ValueError(f"Expected extra_meshes[{j}]'s cam_T_mesh with shape (4, 4), "
+                                 f"finite, got shape {T.shape}")
+            poses.append(T)
+        meshes += list(extras)
+        cam_T_parts = np.concatenate([cam_T_parts, np.stack(poses)])
+    V, F, N, part_of, local = _part_arrays(meshes, cam_T_parts, cull_back_faces)
     pix2d, valid = camera.project(V)
     ok = valid[F].all(axis=1)
     F, N, part_of, local = F[ok], N[ok], part_of[ok], local[ok]
@@ -264,7 +292,7 @@ def render(model: ArticulatedModel, camera: Camera, cam_T_model: gtsam.Pose3 | A
         win = best[pix_w]
         f_w, z_w = fidx[win], z[win]
         pts_cam = rays[pix_w] * z_w[:, None]
-        G = kin.cam_T_parts[part_of[f_w]]
+        G = cam_T_parts[part_of[f_w]]
         pm = np.einsum("nji,nj->ni", G[:, :3, :3], pts_cam - G[:, :3, 3])
         flat = {"depth": z_w.astype(np.float32), "part_id": part_of[f_w], "face_id": local[f_w],
                 "points_model": pm, "points_cam": pts_cam}
@@ -273,7 +301,7 @@ def render(model: ArticulatedModel, camera: Camera, cam_T_model: gtsam.Pose3 | A
         flat = {"depth": np.zeros(0, np.float32), "part_id": np.zeros(0, np.int16),
                 "face_id": np.zeros(0, np.int32), "points_model": np.zeros((0, 3)),
                 "points_cam": np.zeros((0, 3))}
-    rendering = Rendering((H, W), pix_w, kin.cam_T_parts.copy(), flat)
+    rendering = Rendering((H, W), pix_w, cam_T_parts.copy(), flat, extras)
     if shader is not None:
         rendering.image = np.asarray(shader(rendering), dtype=np.float32).reshape(H, W)
     return rendering
@@ -354,6 +382,11 @@ def front_faces(model: ArticulatedModel, cam_T_model: gtsam.Pose3 | ArrayLike,
     return out
 
 
+def _meshes(model: ArticulatedModel, rendering: Rendering) -> list:
+    """The meshes behind a rendering's part ids: the model's parts, then its extra meshes."""
+    return [model.parts[name].mesh for name in model.part_names] + list(rendering.extra_meshes)
+
+
 def surface_barycentrics(model: ArticulatedModel, rendering: Rendering) -> np.ndarray:
     """Barycentric coordinates of each covered pixel's surface point in its face.
 
@@ -368,11 +401,10 @@ def surface_barycentrics(model: ArticulatedModel, rendering: Rendering) -> np.nd
     fid = rendering.flat("face_id")
     pts = rendering.flat("points_model")
     bary = np.empty((pts.shape[0], 3))
-    for i, name in enumerate(model.part_names):
+    for i, mesh in enumerate(_meshes(model, rendering)):
         sel = np.flatnonzero(pid == i)
         if sel.size == 0:
             continue
-        mesh = model.parts[name].mesh
         tri = np.asarray(mesh.vertices, dtype=float)[np.asarray(mesh.faces)[fid[sel]]]
         a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
         v0, v1, v2 = b - a, c - a, pts[sel] - a
@@ -416,11 +448,10 @@ def lambert_shading(model: ArticulatedModel, rendering: Rendering,
     fid = rendering.flat("face_id")
     bary = surface_barycentrics(model, rendering) if smooth else None
     normals = np.zeros((pid.size, 3))
-    for i, name in enumerate(model.part_names):
+    for i, mesh in enumerate(_meshes(model, rendering)):
         sel = np.flatnonzero(pid == i)
         if sel.size == 0:
             continue
-        mesh = model.parts[name].mesh
         if smooth:
             vn = np.asarray(mesh.vertex_normals, dtype=float)[np.asarray(mesh.faces)[fid[sel]]]
             n = np.einsum("nk,nkj->nj", bary[sel], vn)

@@ -9,6 +9,7 @@ sequence writer (:func:`write_sequence`: video or PNG frames, ``truth.csv``, ``i
 """
 from monotrack.synth._bicycle import BICYCLE_ALBEDO, BicycleGeometry, bicycle_meshes
 from monotrack.synth._cyclist import CadenceProfile, CyclistParams, CyclistScene
+from monotrack.synth._cyclist_render import CyclistSynthesizer, cyclist_camera
 from monotrack.synth._scenes import (
     SCENES,
     PedalScene,
@@ -17,22 +18,28 @@ from monotrack.synth._scenes import (
     make_scene,
 )
 from monotrack.synth._sequence import (
+    CLOTHING,
     OUTPUTS,
+    SYNTH_SCENES,
     SynthConfig,
     Synthesizer,
     default_model_path,
+    make_synthesizer,
     write_sequence,
 )
 from monotrack.synth._texture import SolidTexture
 
 __all__ = [
     "BICYCLE_ALBEDO",
+    "CLOTHING",
     "OUTPUTS",
     "SCENES",
+    "SYNTH_SCENES",
     "BicycleGeometry",
     "CadenceProfile",
     "CyclistParams",
     "CyclistScene",
+    "CyclistSynthesizer",
     "PedalScene",
     "SceneParams",
     "SolidTexture",
@@ -40,7 +47,9 @@ __all__ = [
     "Synthesizer",
     "bicycle_meshes",
     "cycling_camera",
+    "cyclist_camera",
     "default_model_path",
     "make_scene",
+    "make_synthesizer",
     "write_sequence",
 ]

@@ -30,10 +30,20 @@ from monotrack.synth._scenes import SCENES, PedalScene, cycling_camera, make_sce
 from monotrack.synth._texture import SolidTexture
 from monotrack.transforms import rvec_tvec_from_pose3
 
-__all__ = ["SynthConfig", "Synthesizer", "default_model_path", "write_sequence", "OUTPUTS"]
+__all__ = ["SynthConfig", "Synthesizer", "default_model_path", "write_sequence", "OUTPUTS",
+           "SYNTH_SCENES", "CLOTHING", "make_synthesizer"]
 
 OUTPUTS = ("mp4", "png", "ffv1")
-_MODEL_DIRS = {"cycling-leg": "leg", "pvc-pipes": "pvc_pipes"}
+#: Every scene of ``monotrack synth``: the two-link ones (:data:`SCENES`) and ``cyclist``.
+SYNTH_SCENES = (*SCENES, "cyclist")
+#: Clothing presets of the cyclist scene.
+CLOTHING = ("tights",)
+#: The cyclist scene's default cadence range (rpm).
+CYCLIST_CADENCE_RANGE = (50.0, 110.0)
+_MODEL_DIRS = {"cycling-leg": "leg", "pvc-pipes": "pvc_pipes", "cyclist": "lower_body"}
+#: Config fields of the cyclist scene only: left out of meta.json when None (so the other
+#: scenes' meta.json stay byte-identical to those written before the fields existed).
+_CYCLIST_FIELDS = ("clothing", "cadence_range")
 LIGHT_CAM = (-0.3, -0.5, -1.0)  # towards the light, camera frame: above-left of the camera
 AMBIENT = 0.45
 
@@ -44,7 +54,7 @@ class SynthConfig:
 
     Attributes
     ----------
-    scene : {"cycling-leg", "pvc-pipes"}
+    scene : {"cycling-leg", "pvc-pipes", "cyclist"}
     frames : int
     fps : float
     seed : int
@@ -52,6 +62,7 @@ class SynthConfig:
     width, height : int
         Pixels.
     cadence_rpm : float
+        The two-link scenes' constant cadence (the cyclist's is ``cadence_range``).
     view : {"side", "oblique"}
     noise_sigma : float
         Standard deviation of the additive Gaussian sensor noise, grey levels.
@@ -81,6 +92,11 @@ class SynthConfig:
     occluder_frames : int
     occluder_width_px : float
         Width of the bar, pixels.
+    clothing : {"tights"} or None
+        Cyclist scene only (None there means ``"tights"``): the look of the body.
+    cadence_range : tuple of float or None
+        Cyclist scene only (None there means (50, 110)): the cadence's knots are drawn
+        uniformly in this range (rpm), from ``seed``.
     """
 
     scene: str = "cycling-leg"
@@ -104,6 +120,8 @@ class SynthConfig:
     occluder_start: int | None = None
     occluder_frames: int = 15
     occluder_width_px: float = 40.0
+    clothing: str | None = None
+    cadence_range: tuple[float, float] | None = None
 
     def validate(self) -> "SynthConfig":
         """Check every field; raises :class:`InputError` naming the field."""
@@ -122,8 +140,9 @@ class SynthConfig:
             if hi is not None and v > hi:
                 raise InputError(f"expected a number <= {hi}, got {v!r}", None, name)
 
-        if self.scene not in SCENES:
-            raise InputError(f"expected one of {list(SCENES)}, got {self.scene!r}", None, "scene")
+        if self.scene not in SYNTH_SCENES:
+            raise InputError(f"expected one of {list(SYNTH_SCENES)}, got {self.scene!r}", None,
+                             "scene")
         if self.view not in ("side", "oblique"):
             raise InputError(f"expected 'side' or 'oblique', got {self.view!r}", None, "view")
         if self.output not in OUTPUTS:
@@ -149,6 +168,21 @@ class SynthConfig:
                                  "occluder_start")
             positive_int("occluder_frames")
             number("occluder_width_px", 0.0, lo_open=True)
+        for name in _CYCLIST_FIELDS:
+            if getattr(self, name) is not None and self.scene != "cyclist":
+                raise InputError(f"only the cyclist scene has {name!r}, not {self.scene!r}",
+                                 None, name)
+        if self.clothing is not None and self.clothing not in CLOTHING:
+            raise InputError(f"expected one of {list(CLOTHING)}, got {self.clothing!r}", None,
+                             "clothing")
+        if self.cadence_range is not None:
+            r = self.cadence_range
+            ok = (isinstance(r, (tuple, list)) and len(r) == 2
+                  and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                          and np.isfinite(v) for v in r))
+            if not ok or not (0 < r[0] <= r[1] <= 300):
+                raise InputError(f"expected (low, high) rpm with 0 < low <= high <= 300, got "
+                                 f"{r!r}", None, "cadence_range")
         return self
 
     def meta_dict(self) -> dict:
@@ -157,6 +191,11 @@ class SynthConfig:
         if self.occluder_start is None:
             for name in ("occluder_start", "occluder_frames", "occluder_width_px"):
                 del d[name]
+        for name in _CYCLIST_FIELDS:
+            if d[name] is None:
+                del d[name]
+            elif name == "cadence_range":
+                d[name] = [float(v) for v in d[name]]
         return d
 
 
@@ -184,7 +223,8 @@ class Synthesizer:
     """
 
     def __init__(self, config: SynthConfig, model: ArticulatedModel | None = None):
-        self.config = config.validate()
+        config = self._resolve(config.validate())
+        self.config = config
         if model is None:
             path = Path(config.model_path) if config.model_path else default_model_path(
                 config.scene)
@@ -196,26 +236,73 @@ class Synthesizer:
             self.model_path = None
         self.model = model
         try:
-            self.scene: PedalScene = make_scene(config.scene, model, config.cadence_rpm)
+            self.scene = self._make_scene()
         except ValueError as exc:
             raise InputError(f"the model does not fit scene {config.scene!r}: {exc}",
                              self.model_path, None) from None
-        self.camera, self.cam_T_world, self.camera_info = cycling_camera(
-            self.scene, config.view, config.width, config.height)
+        self.camera, self.cam_T_world, self.camera_info = self._make_camera()
         s = config.supersample
         c = self.camera
         self.render_camera = c if s == 1 else Camera(
             c.width * s, c.height * s, c.fx * s, c.fy * s, (c.cx + 0.5) * s - 0.5,
             (c.cy + 0.5) * s - 0.5, c.dist)
-        self.textures = []
-        for i, name in enumerate(model.part_names):
-            V = np.asarray(model.parts[name].mesh.vertices, dtype=float)
-            self.textures.append(SolidTexture([config.seed, 0, i]).bake(V.min(0) - 1e-3,
-                                                                        V.max(0) + 1e-3))
+        self.textures = self._make_textures()
         rows = np.arange(config.height, dtype=float)[:, None]
         self.background = np.broadcast_to(240.0 - 10.0 * rows / config.height,
                                           (config.height, config.width)).astype(np.float32)
         self.occluder = self._occluder_path() if config.occluder_start is not None else None
+
+    # ------------------------------------------------------------------ scene hooks
+    @staticmethod
+    def _resolve(config: SynthConfig) -> SynthConfig:
+        """The config with the scene's defaults filled in (none for the two-link scenes)."""
+        return config
+
+    def _make_scene(self) -> PedalScene:
+        return make_scene(self.config.scene, self.model, self.config.cadence_rpm)
+
+    def _make_camera(self) -> tuple[Camera, np.ndarray, dict]:
+        cfg = self.config
+        return cycling_camera(self.scene, cfg.view, cfg.width, cfg.height)
+
+    def _make_textures(self) -> list[SolidTexture]:
+        """One solid texture per part, seeded ``[seed, 0, part index]``."""
+        textures = []
+        for i, name in enumerate(self.model.part_names):
+            V = np.asarray(self.model.parts[name].mesh.vertices, dtype=float)
+            textures.append(SolidTexture([self.config.seed, 0, i]).bake(V.min(0) - 1e-3,
+                                                                        V.max(0) + 1e-3))
+        return textures
+
+    def scene_meta(self) -> dict:
+        """meta.json's ``scene``."""
+        sc = self.scene
+        names = self.model.dof_names
+        return {"params": sc.params.to_dict(), "pivot_landmark": sc.pivot_name,
+                "end_landmark": sc.end_name, "bend_dof": names[sc.bend],
+                "pivot_world_rest": sc.pivot_world0.tolist(),
+                "world_frame": "origin at the pedal-circle centre, X forward, Y left "
+                               "(crank axis), Z up; pedal(phi) = r (sin phi, 0, cos phi)"}
+
+    def image_meta(self) -> dict:
+        """meta.json's ``image``."""
+        cfg = self.config
+        return {"background": "240 (top) to 230 (bottom) grey levels",
+                "texture": {"kind": "value-noise octaves of rest model coordinates",
+                            "cells_m": list(self.textures[0].cells),
+                            "weights": list(self.textures[0].weights),
+                            "albedo_range": [self.textures[0].low, self.textures[0].high],
+                            "seeds": [[cfg.seed, 0, i] for i in range(len(self.textures))]},
+                "shading": {"model": "Lambertian, smooth normals", "light_cam": list(LIGHT_CAM),
+                            "ambient": AMBIENT},
+                "noise": {"kind": "additive Gaussian", "sigma": cfg.noise_sigma,
+                          "seed": "[seed, 1, frame]"}}
+
+    def write_extra_outputs(self, out: Path, times: np.ndarray) -> None:
+        """Scene-specific files beside truth.csv (none for the two-link scenes)."""
+
+    def _radiance_at(self, t: float, cam_T_model: np.ndarray, dofs: np.ndarray) -> np.ndarray:
+        return self.radiance(cam_T_model, dofs)
 
     # ------------------------------------------------------------------ occluder
     def _occluder_path(self) -> dict:
@@ -301,12 +388,12 @@ class Synthesizer:
             n = cfg.blur_samples
             times = t + cfg.shutter / cfg.fps * ((np.arange(n) + 0.5) / n - 0.5)
             T, Q = self.truth(times)
-            img = sum(self.radiance(T[j], Q[j]) for j in range(n)) / n
+            img = sum(self._radiance_at(times[j], T[j], Q[j]) for j in range(n)) / n
         else:
             if cam_T_model is None:
                 T, Q = self.truth(np.array([t]))
                 cam_T_model, dofs = T[0], Q[0]
-            img = self.radiance(cam_T_model, dofs)
+            img = self._radiance_at(t, cam_T_model, dofs)
         if self.occluder is not None:
             img = self._draw_occluder(k, img)
         if cfg.noise_sigma > 0:
@@ -397,6 +484,16 @@ def _worker_frame_local(synth, job) -> np.ndarray:
     return synth.frame(k, T, q)
 
 
+def make_synthesizer(config: SynthConfig,
+                     model: ArticulatedModel | None = None) -> Synthesizer:
+    """The :class:`Synthesizer` of the configuration's scene (the cyclist's is
+    :class:`~monotrack.synth.CyclistSynthesizer`)."""
+    if config.scene == "cyclist":
+        from monotrack.synth._cyclist_render import CyclistSynthesizer
+        return CyclistSynthesizer(config, model)
+    return Synthesizer(config, model)
+
+
 def write_sequence(config: SynthConfig, out_dir: str | Path, overwrite: bool = False,
                    progress: bool = False, model: ArticulatedModel | None = None,
                    workers: int | None = None) -> dict:
@@ -427,7 +524,7 @@ def write_sequence(config: SynthConfig, out_dir: str | Path, overwrite: bool = F
     """
     from monotrack.io._outputs import LOCK_NAME
 
-    synth = Synthesizer(config, model)
+    synth = make_synthesizer(config, model)
     cfg = synth.config
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
@@ -439,7 +536,7 @@ def write_sequence(config: SynthConfig, out_dir: str | Path, overwrite: bool = F
             if (out / name).is_dir():
                 shutil.rmtree(out / name)
         for name in ("video.mp4", "video.avi", "camera.json", "truth.csv", "init.json",
-                     "meta.json"):
+                     "meta.json", "crank.csv"):
             (out / name).unlink(missing_ok=True)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -467,6 +564,7 @@ def write_sequence(config: SynthConfig, out_dir: str | Path, overwrite: bool = F
         w.writerow([k, _fmt(times[k]), *map(_fmt, _pose_fields(cam_T_models[k])),
                     *map(_fmt, dofs[k])])
     (out / "truth.csv").write_text(buf.getvalue())
+    synth.write_extra_outputs(out, times)
 
     T0, q0 = synth.init_pose(cam_T_models[0], dofs[0])
     f0 = _pose_fields(T0)
@@ -493,7 +591,6 @@ def write_sequence(config: SynthConfig, out_dir: str | Path, overwrite: bool = F
         sink.close()
 
     from monotrack import __version__
-    sc = synth.scene
     meta = {
         "format": "monotrack-synth/1",
         "config": cfg.meta_dict(),
@@ -504,24 +601,11 @@ def write_sequence(config: SynthConfig, out_dir: str | Path, overwrite: bool = F
         "model": {"name": synth.model.name, "source": None if synth.model_path is None
                   else str(synth.model_path), "parts": synth.model.part_names,
                   "dofs": names},
-        "scene": {"params": sc.params.to_dict(), "pivot_landmark": sc.pivot_name,
-                  "end_landmark": sc.end_name, "bend_dof": names[sc.bend],
-                  "pivot_world_rest": sc.pivot_world0.tolist(),
-                  "world_frame": "origin at the pedal-circle centre, X forward, Y left "
-                                 "(crank axis), Z up; pedal(phi) = r (sin phi, 0, cos phi)"},
+        "scene": synth.scene_meta(),
         "camera": {**synth.camera_info, "cam_T_world": synth.cam_T_world.tolist()},
         # gravity (world -Z) in camera coordinates, read by `monotrack energy`
         "gravity_cam": (synth.cam_T_world[:3, :3] @ np.array([0.0, 0.0, -1.0])).tolist(),
-        "image": {"background": "240 (top) to 230 (bottom) grey levels",
-                  "texture": {"kind": "value-noise octaves of rest model coordinates",
-                              "cells_m": list(synth.textures[0].cells),
-                              "weights": list(synth.textures[0].weights),
-                              "albedo_range": [synth.textures[0].low, synth.textures[0].high],
-                              "seeds": [[cfg.seed, 0, i] for i in range(len(synth.textures))]},
-                  "shading": {"model": "Lambertian, smooth normals", "light_cam": list(LIGHT_CAM),
-                              "ambient": AMBIENT},
-                  "noise": {"kind": "additive Gaussian", "sigma": cfg.noise_sigma,
-                            "seed": "[seed, 1, frame]"}},
+        "image": synth.image_meta(),
         **({} if synth.occluder is None else {"occluder": {
             "shape": "vertical bar, full image height, textured grey (85-135, 4 px cells)",
             "frames": [synth.occluder["first_frame"],

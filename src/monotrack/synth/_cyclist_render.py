@@ -1,0 +1,195 @@
+"""Images of the cyclist scene: the lower body and the bicycle in one Z-buffer.
+
+The body model is rendered by :func:`monotrack.render.render` with the bicycle's meshes as
+``extra_meshes`` (each posed by :meth:`CyclistScene.bike_poses`), so the nearest surface wins
+per pixel: the near (right) leg in front of the frame, the far (left) leg behind it.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from monotrack.camera import Camera
+from monotrack.render import lambert_shading, render
+from monotrack.synth._bicycle import BICYCLE_ALBEDO, bicycle_meshes
+from monotrack.synth._cyclist import CadenceProfile, CyclistScene
+from monotrack.synth._scenes import _look_at
+from monotrack.synth._sequence import (
+    AMBIENT,
+    CYCLIST_CADENCE_RANGE,
+    LIGHT_CAM,
+    SynthConfig,
+    Synthesizer,
+)
+from monotrack.synth._texture import SolidTexture
+
+__all__ = ["CyclistSynthesizer", "cyclist_camera"]
+
+#: Tights: the leg scene's texture. Shoes: the same noise, low contrast (a plain dark shoe).
+_SHOE_RANGE = (28.0, 48.0)
+#: The duration the cadence profile is drawn for beyond the last frame (s): the profile's knots
+#: then cover every blur sample.
+_CADENCE_MARGIN_S = 1.0
+
+
+def cyclist_camera(scene: CyclistScene, view: str = "side", width: int = 640, height: int = 480,
+                   focal_640: float = 900.0, margin: float = 0.06,
+                   oblique_yaw_deg: float = 35.0, oblique_pitch_deg: float = 12.0
+                   ) -> tuple[Camera, np.ndarray, dict]:
+    """A camera on the right of the bike that frames the whole lower body over a crank turn.
+
+    It looks at the centre of the box the body's meshes sweep in one turn (crank angles 0-350°
+    in 10° steps), from as far as needed for every swept vertex to project at least ``margin``
+    of the image size inside the border. ``side``: optical axis along +Y, horizontal;
+    ``oblique``: turned ``oblique_yaw_deg`` towards the front and raised ``oblique_pitch_deg``.
+    Zero distortion, ``fx = fy = focal_640 · width / 640``, principal point at the centre.
+
+    Returns
+    -------
+    camera : Camera
+    cam_T_world : ndarray, shape (4, 4)
+    info : dict
+        The placement numbers (for meta.json).
+    """
+    if view not in ("side", "oblique"):
+        raise ValueError(f"unknown view {view!r}; expected 'side' or 'oblique'")
+    model = scene.model
+    wTm, q = scene.poses_at(np.radians(np.arange(0.0, 360.0, 10.0)))
+    pts = np.concatenate([model.transform_points(name, model.parts[name].mesh.vertices, wTm[i],
+                                                 q[i])
+                          for i in range(len(q)) for name in model.part_names])
+    target = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    yaw = np.radians(oblique_yaw_deg) if view == "oblique" else 0.0
+    pitch = np.radians(oblique_pitch_deg) if view == "oblique" else 0.0
+    back = np.array([np.sin(yaw) * np.cos(pitch), -np.cos(yaw) * np.cos(pitch), np.sin(pitch)])
+    f = focal_640 * width / 640.0
+    # rotation of a camera looking along -back; distance: every point inside the margins
+    R = _look_at(target + back, target)[:3, :3]
+    P = (pts - target) @ R.T  # camera axes, origin at the target
+    half_w, half_h = (0.5 - margin) * width, (0.5 - margin) * height
+    distance = float(np.max(np.maximum(f * np.abs(P[:, 0]) / half_w,
+                                       f * np.abs(P[:, 1]) / half_h) - P[:, 2]))
+    center = target + distance * back
+    camera = Camera(width, height, f, f, (width - 1) / 2.0, (height - 1) / 2.0)
+    info = {"view": view, "distance_m": distance, "target_world": target.tolist(),
+            "center_world": center.tolist(), "yaw_deg": float(np.degrees(yaw)),
+            "pitch_deg": float(np.degrees(pitch)), "margin": margin,
+            "framing": "the lower body's meshes over one crank turn"}
+    return camera, _look_at(center, target), info
+
+
+class CyclistSynthesizer(Synthesizer):
+    """The cyclist scene's frames: the lower-body model on a bicycle (docs/synth.md).
+
+    Attributes
+    ----------
+    scene : CyclistScene
+    bike_meshes : list of (str, str, trimesh.Trimesh, float)
+        ``(group, material, mesh, albedo)`` of every bicycle mesh.
+    """
+
+    @staticmethod
+    def _resolve(config: SynthConfig) -> SynthConfig:
+        return replace(config, clothing=config.clothing or "tights",
+                       cadence_range=tuple(float(v) for v in
+                                           (config.cadence_range or CYCLIST_CADENCE_RANGE)))
+
+    def _make_scene(self) -> CyclistScene:
+        cfg = self.config
+        duration = (cfg.frames - 1) / float(cfg.fps) + _CADENCE_MARGIN_S
+        cadence = CadenceProfile.draw([cfg.seed, 4], duration, rpm_range=cfg.cadence_range)
+        scene = CyclistScene(self.model, cadence)
+        self.bike_meshes = [(group, material, mesh, BICYCLE_ALBEDO[material])
+                            for group, items in bicycle_meshes(scene.bike).items()
+                            for material, mesh in items]
+        return scene
+
+    def _make_camera(self) -> tuple[Camera, np.ndarray, dict]:
+        cfg = self.config
+        return cyclist_camera(self.scene, cfg.view, cfg.width, cfg.height)
+
+    def _make_textures(self) -> list[SolidTexture]:
+        textures = []
+        for i, name in enumerate(self.model.part_names):
+            V = np.asarray(self.model.parts[name].mesh.vertices, dtype=float)
+            low, high = _SHOE_RANGE if name.startswith("foot") else (25.0, 105.0)
+            textures.append(SolidTexture([self.config.seed, 0, i], low=low, high=high)
+                            .bake(V.min(0) - 1e-3, V.max(0) + 1e-3))
+        return textures
+
+    # ------------------------------------------------------------------ images
+    def extra_meshes(self, t: float, cam_T_model: np.ndarray,
+                     dofs: np.ndarray) -> list[tuple]:
+        """``(mesh, cam_T_mesh)`` of every bicycle mesh at time ``t`` for this body pose."""
+        world_T_model = np.linalg.inv(self.cam_T_world) @ cam_T_model
+        poses = self.scene.bike_poses(np.array([t]), world_T_model[None], dofs[None])
+        return [(mesh, self.cam_T_world @ poses[group][0])
+                for group, _, mesh, _ in self.bike_meshes]
+
+    def radiance_at(self, t: float, cam_T_model: np.ndarray, dofs: np.ndarray):
+        """Noise-free float image (H, W) and its rendering (at the render camera)."""
+        r = render(self.model, self.render_camera, cam_T_model, dofs,
+                   extra_meshes=self.extra_meshes(t, cam_T_model, dofs))
+        s = self.config.supersample
+        H, W = self.config.height, self.config.width
+        img = np.repeat(np.repeat(self.background, s, 0), s, 1) if s > 1 else \
+            self.background.copy()
+        if r.pixels.size:
+            pid = r.flat("part_id")
+            pts = r.flat("points_model")
+            albedo = np.empty(pid.size)
+            n_parts = len(self.model.part_names)
+            for i, tex in enumerate(self.textures):
+                sel = pid == i
+                if sel.any():
+                    albedo[sel] = tex(pts[sel])
+            for j, (_, _, _, value) in enumerate(self.bike_meshes):
+                albedo[pid == n_parts + j] = value
+            shade = lambert_shading(self.model, r, LIGHT_CAM, AMBIENT)
+            img.reshape(-1)[r.pixels] = albedo * shade
+        if s > 1:
+            img = img.reshape(H, s, W, s).mean(axis=(1, 3))
+        return img, r
+
+    def _radiance_at(self, t: float, cam_T_model: np.ndarray, dofs: np.ndarray) -> np.ndarray:
+        return self.radiance_at(t, cam_T_model, dofs)[0]
+
+    # ------------------------------------------------------------------ outputs
+    def crank(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Right crank angle (rad, unwrapped) and cadence (rpm) at ``times``."""
+        return self.scene.crank_angle(times), self.scene.cadence.rpm(times)
+
+    def write_extra_outputs(self, out: Path, times: np.ndarray) -> None:
+        """``crank.csv``: ``frame,time,crank_angle,cadence_rpm`` (right crank, rad from top
+        dead centre, unwrapped; the left crank is at + π)."""
+        phi, rpm = self.crank(times)
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["frame", "time", "crank_angle", "cadence_rpm"])
+        for k in range(times.size):
+            w.writerow([k, repr(float(times[k])), repr(float(phi[k])), repr(float(rpm[k]))])
+        (out / "crank.csv").write_text(buf.getvalue())
+
+    def scene_meta(self) -> dict:
+        sc = self.scene
+        return {**sc.to_dict(),
+                "crank_file": "crank.csv",
+                "meshes": [{"group": g, "material": m, "faces": len(mesh.faces),
+                            "albedo": a} for g, m, mesh, a in self.bike_meshes],
+                "world_frame": "origin at the bottom-bracket centre, X forward, Y left "
+                               "(crank axis), Z up; right pedal (L sin phi, -pedal_y, "
+                               "L cos phi), left pedal at phi + pi; ground at Z = -bb_height"}
+
+    def image_meta(self) -> dict:
+        d = super().image_meta()
+        d["clothing"] = {"preset": self.config.clothing,
+                         "tights": "the leg scene's texture on pelvis, thighs and shanks",
+                         "shoes": {"albedo_range": list(_SHOE_RANGE),
+                                   "note": "the same noise, low contrast"}}
+        d["bicycle"] = {"albedo": dict(BICYCLE_ALBEDO), "texture": "none (uniform albedo)"}
+        return d
