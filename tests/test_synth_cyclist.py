@@ -375,3 +375,39 @@ def test_cli_rejects_bad_cyclist_options(tmp_path, capsys, args, match):
     code = main(["synth", "--frames", "2", "--out", str(tmp_path / "o"), "--quiet", *args])
     assert code == 2
     assert match in capsys.readouterr().err
+
+
+def _preset_stats(clothing):
+    """Image values and albedo (texture) over the near shank and thigh at frame 0."""
+    from monotrack.synth import SynthConfig, make_synthesizer
+
+    synth = make_synthesizer(SynthConfig(scene="cyclist", frames=2, fps=60.0, seed=1,
+                                         width=SIZE[0], height=SIZE[1], noise_sigma=0.0,
+                                         clothing=clothing))
+    T, Q = synth.truth(np.array([0.0]))
+    img, r = synth.radiance_at(0.0, T[0], Q[0])
+    pid = r.flat("part_id")
+    pts = r.flat("points_model")
+    vals = img.reshape(-1)[r.pixels]
+    m = synth.model
+    i_shank, i_thigh = m.part_index("shank_r"), m.part_index("thigh_r")
+    shank = pid == i_shank
+    thigh = pid == i_thigh
+    return (synth, vals[shank], synth.albedo(i_shank, pts[shank]), vals[thigh], pts[thigh],
+            synth.hems[i_thigh])
+
+
+def test_clothing_presets_look_as_documented():
+    _, tights, tights_albedo, _, _, hem = _preset_stats("tights")
+    assert hem is None and np.median(tights) < 90 and tights_albedo.std() > 10
+    synth, skin, skin_albedo, thigh, pts, hem = _preset_stats("shorts")
+    hip = synth.model.landmarks["hip_center_r"].point[2]
+    knee = synth.model.landmarks["knee_center_r"].point[2]
+    assert hem == pytest.approx(hip + 0.65 * (knee - hip))
+    # bare skin below the hem: light, with little texture; black shorts above it
+    assert np.median(skin) > 100 and skin_albedo.std() < 0.25 * tights_albedo.std()
+    above = pts[:, 2] >= hem
+    assert above.any() and (~above).any()
+    assert np.median(thigh[above]) < 40 < np.median(thigh[~above])
+    _, denim, _, _, _, _ = _preset_stats("jeans")
+    assert np.median(tights) < np.median(denim) < np.median(skin)

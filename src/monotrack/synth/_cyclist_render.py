@@ -30,8 +30,28 @@ from monotrack.synth._texture import SolidTexture
 
 __all__ = ["CyclistSynthesizer", "cyclist_camera"]
 
-#: Tights: the leg scene's texture. Shoes: the same noise, low contrast (a plain dark shoe).
-_SHOE_RANGE = (28.0, 48.0)
+#: Clothing presets: per garment, the albedo range (grey levels at ±1.6σ of the noise), the
+#: noise cells (m) and the texture seed's middle number (``[seed, k, part]``). ``tights`` is the
+#: leg scene's texture; shoes are the same noise at low contrast (a plain dark shoe).
+GARMENTS = {
+    "tights": {"albedo_range": (25.0, 105.0), "cells_m": (0.032, 0.016, 0.008, 0.004), "key": 0},
+    "shoes": {"albedo_range": (28.0, 48.0), "cells_m": (0.032, 0.016, 0.008, 0.004), "key": 0},
+    # plain black lycra shorts: almost no texture
+    "shorts": {"albedo_range": (20.0, 34.0), "cells_m": (0.032, 0.016, 0.008, 0.004), "key": 0},
+    # bare skin: light, faint large-scale blotches
+    "skin": {"albedo_range": (148.0, 162.0), "cells_m": (0.064, 0.032, 0.016, 0.008), "key": 5},
+    # denim: mid-dark, faded over large areas plus a weave finer than a pixel at 2.5 m
+    "denim": {"albedo_range": (55.0, 115.0), "cells_m": (0.096, 0.048, 0.004, 0.002), "key": 6},
+}
+#: The hem of the shorts: this fraction of the way from the hip centre down to the knee centre.
+SHORTS_HEM = 0.65
+#: Which garment covers which part in each preset (feet: shoes; the thighs in ``shorts``: shorts
+#: above the hem, skin below).
+CLOTHING_PARTS = {
+    "tights": {"pelvis": "tights", "thigh": "tights", "shank": "tights"},
+    "shorts": {"pelvis": "shorts", "thigh": "shorts|skin", "shank": "skin"},
+    "jeans": {"pelvis": "denim", "thigh": "denim", "shank": "denim"},
+}
 #: The duration the cadence profile is drawn for beyond the last frame (s): the profile's knots
 #: then cover every blur sample.
 _CADENCE_MARGIN_S = 1.0
@@ -113,14 +133,48 @@ class CyclistSynthesizer(Synthesizer):
         cfg = self.config
         return cyclist_camera(self.scene, cfg.view, cfg.width, cfg.height)
 
+    def _garments(self, name: str) -> list[str]:
+        kind = name.split("_")[0]
+        if kind == "foot":
+            return ["shoes"]
+        return CLOTHING_PARTS[self.config.clothing][kind].split("|")
+
     def _make_textures(self) -> list[SolidTexture]:
-        textures = []
+        """The first garment's texture of each part (more in :attr:`part_textures`)."""
+        self.part_textures: list[dict[str, SolidTexture]] = []
+        self.hems: list[float | None] = []
         for i, name in enumerate(self.model.part_names):
             V = np.asarray(self.model.parts[name].mesh.vertices, dtype=float)
-            low, high = _SHOE_RANGE if name.startswith("foot") else (25.0, 105.0)
-            textures.append(SolidTexture([self.config.seed, 0, i], low=low, high=high)
-                            .bake(V.min(0) - 1e-3, V.max(0) + 1e-3))
-        return textures
+            texs = {}
+            for g in self._garments(name):
+                spec = GARMENTS[g]
+                low, high = spec["albedo_range"]
+                texs[g] = SolidTexture([self.config.seed, spec["key"], i], cells=spec["cells_m"],
+                                       low=low, high=high).bake(V.min(0) - 1e-3,
+                                                                V.max(0) + 1e-3)
+            self.part_textures.append(texs)
+            hem = None
+            if len(texs) > 1:  # a hem on this part: rest-frame height below which is skin
+                sfx = name[len(name.split("_")[0]):]
+                hip = self.model.landmarks["hip_center" + sfx].point[2]
+                knee = self.model.landmarks["knee_center" + sfx].point[2]
+                hem = float(hip + SHORTS_HEM * (knee - hip))
+            self.hems.append(hem)
+        return [next(iter(t.values())) for t in self.part_textures]
+
+    def albedo(self, part: int, points_model: np.ndarray) -> np.ndarray:
+        """Albedo (grey levels) of rest model-frame points of one body part, shape (n,)."""
+        texs = self.part_textures[part]
+        if self.hems[part] is None:
+            return next(iter(texs.values()))(points_model)
+        upper, lower = texs.values()
+        above = points_model[:, 2] >= self.hems[part]
+        out = np.empty(points_model.shape[0])
+        if above.any():
+            out[above] = upper(points_model[above])
+        if (~above).any():
+            out[~above] = lower(points_model[~above])
+        return out
 
     # ------------------------------------------------------------------ images
     def extra_meshes(self, t: float, cam_T_model: np.ndarray,
@@ -144,10 +198,10 @@ class CyclistSynthesizer(Synthesizer):
             pts = r.flat("points_model")
             albedo = np.empty(pid.size)
             n_parts = len(self.model.part_names)
-            for i, tex in enumerate(self.textures):
+            for i in range(n_parts):
                 sel = pid == i
                 if sel.any():
-                    albedo[sel] = tex(pts[sel])
+                    albedo[sel] = self.albedo(i, pts[sel])
             for j, (_, _, _, value) in enumerate(self.bike_meshes):
                 albedo[pid == n_parts + j] = value
             shade = lambert_shading(self.model, r, LIGHT_CAM, AMBIENT)
@@ -187,9 +241,16 @@ class CyclistSynthesizer(Synthesizer):
 
     def image_meta(self) -> dict:
         d = super().image_meta()
-        d["clothing"] = {"preset": self.config.clothing,
-                         "tights": "the leg scene's texture on pelvis, thighs and shanks",
-                         "shoes": {"albedo_range": list(_SHOE_RANGE),
-                                   "note": "the same noise, low contrast"}}
+        d["clothing"] = {
+            "preset": self.config.clothing,
+            "parts": {name: self._garments(name) for name in self.model.part_names},
+            "garments": {g: {"albedo_range": list(GARMENTS[g]["albedo_range"]),
+                             "cells_m": list(GARMENTS[g]["cells_m"]),
+                             "seed": f"[seed, {GARMENTS[g]['key']}, part]"}
+                         for g in sorted({g for n in self.model.part_names
+                                          for g in self._garments(n)})},
+            "hem_rest_z": {n: h for n, h in zip(self.model.part_names, self.hems)
+                           if h is not None},
+            "note": "texture on the body's own surface: no cloth geometry (jeans are not loose)"}
         d["bicycle"] = {"albedo": dict(BICYCLE_ALBEDO), "texture": "none (uniform albedo)"}
         return d

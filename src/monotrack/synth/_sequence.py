@@ -37,7 +37,7 @@ OUTPUTS = ("mp4", "png", "ffv1")
 #: Every scene of ``monotrack synth``: the two-link ones (:data:`SCENES`) and ``cyclist``.
 SYNTH_SCENES = (*SCENES, "cyclist")
 #: Clothing presets of the cyclist scene.
-CLOTHING = ("tights",)
+CLOTHING = ("tights", "shorts", "jeans")
 #: The cyclist scene's default cadence range (rpm).
 CYCLIST_CADENCE_RANGE = (50.0, 110.0)
 _MODEL_DIRS = {"cycling-leg": "leg", "pvc-pipes": "pvc_pipes", "cyclist": "lower_body"}
@@ -92,7 +92,7 @@ class SynthConfig:
     occluder_frames : int
     occluder_width_px : float
         Width of the bar, pixels.
-    clothing : {"tights"} or None
+    clothing : {"tights", "shorts", "jeans"} or None
         Cyclist scene only (None there means ``"tights"``): the look of the body.
     cadence_range : tuple of float or None
         Cyclist scene only (None there means (50, 110)): the cadence's knots are drawn
