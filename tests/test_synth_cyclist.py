@@ -411,3 +411,41 @@ def test_clothing_presets_look_as_documented():
     assert np.median(thigh[above]) < 40 < np.median(thigh[~above])
     _, denim, _, _, _, _ = _preset_stats("jeans")
     assert np.median(tights) < np.median(denim) < np.median(skin)
+
+
+def test_subject_differs_from_the_tracking_model_by_the_drawn_amount(body):
+    from monotrack.model import body_lengths
+    from monotrack.synth import SynthConfig, make_synthesizer
+
+    cfg = SynthConfig(scene="cyclist", frames=3, fps=60.0, seed=2, width=SIZE[0],
+                      height=SIZE[1], subject_variation=0.06)
+    synth = make_synthesizer(cfg)
+    info = synth.scene_meta()["subject"]
+    assert synth.subject is not synth.model and synth.scene.model is synth.subject
+    f = info["length_factors"]
+    assert all(0.94 <= v <= 1.06 for v in f.values()) and 0.94 <= info["mass_factor"] <= 1.06
+    assert max(abs(v - 1.0) for v in f.values()) > 0.01  # drawn, not all ~1
+    got = body_lengths(synth.subject)
+    model = body_lengths(body)
+    for k in ("thigh", "shank", "foot"):
+        assert got[k + "_r"] == pytest.approx(model[k + "_r"] * f[k], abs=1e-6)
+    assert got["pelvis_width"] == pytest.approx(model["pelvis_width"] * f["pelvis_width"],
+                                                abs=1e-6)
+    # the truth puts the subject's feet on the pedals, not the tracking model's
+    T, Q = synth.truth(np.array([0.0, 0.05]))
+    world_T_cam = np.linalg.inv(synth.cam_T_world)
+    L = synth.scene.bike.crank_length
+    for m, on_circle in ((synth.subject, True), (body, False)):
+        lm = m.landmarks["pedal_spindle_r"]
+        for k in range(2):
+            p = world_T_cam[:3, :3] @ m.transform_points(lm.part, lm.point[None], T[k],
+                                                         Q[k])[0] + world_T_cam[:3, 3]
+            off = abs(np.hypot(p[0], p[2]) - L) + abs(p[1] + synth.scene.bike.pedal_y)
+            assert (off < 1e-9) == on_circle
+    same = make_synthesizer(SynthConfig(scene="cyclist", frames=3, fps=60.0, seed=2,
+                                        width=SIZE[0], height=SIZE[1]))
+    assert same.subject is same.model and same.scene_meta()["subject"]["variation"] == 0.0
+    with pytest.raises(ValueError, match="subject_variation"):
+        SynthConfig(scene="cyclist", subject_variation=0.5).validate()
+    with pytest.raises(ValueError, match="subject_variation"):
+        SynthConfig(scene="cycling-leg", subject_variation=0.05).validate()

@@ -57,6 +57,10 @@ def register(sub) -> None:
                         "(default 50:110)")
     p.add_argument("--clothing", choices=CLOTHING, default=None,
                    help="cyclist: the body's look (default tights)")
+    p.add_argument("--subject-variation", type=float, default=None, metavar="V",
+                   help="cyclist: draw a subject whose segment lengths and mass differ from "
+                        "the tracking model's by up to this fraction (e.g. 0.06; recorded in "
+                        "meta.json)")
     p.add_argument("--view", choices=("side", "oblique"), default="side")
     p.add_argument("--noise", type=float, default=2.0, metavar="SIGMA",
                    help="Gaussian sensor noise, grey levels (default 2)")
@@ -108,7 +112,8 @@ def _run(args) -> int:
                       occluder_frames=args.occluder_frames,
                       occluder_width_px=args.occluder_width, clothing=args.clothing,
                       cadence_range=None if args.cadence_range is None
-                      else _rpm_range(args.cadence_range))
+                      else _rpm_range(args.cadence_range),
+                      subject_variation=args.subject_variation)
     try:
         cfg.validate()
     except InputError as exc:  # name the option rather than the config field

@@ -15,6 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from monotrack.camera import Camera
+from monotrack.errors import InputError
+from monotrack.model import body_lengths, body_segment_masses, build_lower_body
+from monotrack.model._body import DELEVA_MALE_MASS_FRACTIONS
 from monotrack.render import lambert_shading, render
 from monotrack.synth._bicycle import BICYCLE_ALBEDO, bicycle_meshes
 from monotrack.synth._cyclist import CadenceProfile, CyclistScene
@@ -43,6 +46,8 @@ GARMENTS = {
     # denim: mid-dark, faded over large areas plus a weave finer than a pixel at 2.5 m
     "denim": {"albedo_range": (55.0, 115.0), "cells_m": (0.096, 0.048, 0.004, 0.002), "key": 6},
 }
+#: The lengths the drawn subject's differ in (build_lower_body's ``lengths`` keys).
+SUBJECT_LENGTHS = ("thigh", "shank", "foot", "pelvis_width", "pelvis_height")
 #: The hem of the shorts: this fraction of the way from the hip centre down to the knee centre.
 SHORTS_HEM = 0.65
 #: Which garment covers which part in each preset (feet: shoes; the thighs in ``shorts``: shorts
@@ -119,11 +124,46 @@ class CyclistSynthesizer(Synthesizer):
                        cadence_range=tuple(float(v) for v in
                                            (config.cadence_range or CYCLIST_CADENCE_RANGE)))
 
+    def _make_subject(self) -> None:
+        """The rendered body: the tracking model, or one whose lengths and mass are drawn."""
+        cfg = self.config
+        self.subject_info = None
+        self.subject = self.model
+        if not cfg.subject_variation:
+            return
+        lengths = body_lengths(self.model)
+        fraction = (DELEVA_MALE_MASS_FRACTIONS["pelvis"] + 2 * sum(
+            DELEVA_MALE_MASS_FRACTIONS[k] for k in ("thigh", "shank", "foot")))
+        mass = sum(body_segment_masses(self.model).values()) / fraction
+        rng = np.random.default_rng([cfg.seed, 7])
+        v = float(cfg.subject_variation)
+        factors = {k: float(1.0 + v * rng.uniform(-1.0, 1.0)) for k in SUBJECT_LENGTHS}
+        f_mass = float(1.0 + v * rng.uniform(-1.0, 1.0))
+        model_lengths = {k: lengths[k + "_r"] if k + "_r" in lengths else lengths[k]
+                         for k in SUBJECT_LENGTHS}
+        subject_lengths = {k: model_lengths[k] * factors[k] for k in SUBJECT_LENGTHS}
+        try:
+            self.subject = build_lower_body(1.75, mass * f_mass, subject_lengths,
+                                            name="subject")
+        except InputError as exc:
+            raise InputError(f"cannot build the drawn subject: {exc.reason}", None,
+                             "subject_variation") from None
+        self.subject_info = {
+            "variation": v, "seed": "[seed, 7]", "length_factors": factors,
+            "mass_factor": f_mass, "model_lengths_m": model_lengths,
+            "subject_lengths_m": subject_lengths, "model_mass_kg": mass,
+            "subject_mass_kg": mass * f_mass,
+            "builder": "monotrack.model.build_lower_body (shipped stacks, 48 points)",
+            "note": "the frames show the subject; model/ is the tracking model; truth.csv is "
+                    "the subject's pelvis pose and joint angles in the tracking model's "
+                    "parametrisation (which cannot fit the subject exactly)"}
+
     def _make_scene(self) -> CyclistScene:
         cfg = self.config
+        self._make_subject()
         duration = (cfg.frames - 1) / float(cfg.fps) + _CADENCE_MARGIN_S
         cadence = CadenceProfile.draw([cfg.seed, 4], duration, rpm_range=cfg.cadence_range)
-        scene = CyclistScene(self.model, cadence)
+        scene = CyclistScene(self.subject, cadence)
         self.bike_meshes = [(group, material, mesh, BICYCLE_ALBEDO[material])
                             for group, items in bicycle_meshes(scene.bike).items()
                             for material, mesh in items]
@@ -143,8 +183,9 @@ class CyclistSynthesizer(Synthesizer):
         """The first garment's texture of each part (more in :attr:`part_textures`)."""
         self.part_textures: list[dict[str, SolidTexture]] = []
         self.hems: list[float | None] = []
-        for i, name in enumerate(self.model.part_names):
-            V = np.asarray(self.model.parts[name].mesh.vertices, dtype=float)
+        body = self.subject
+        for i, name in enumerate(body.part_names):
+            V = np.asarray(body.parts[name].mesh.vertices, dtype=float)
             texs = {}
             for g in self._garments(name):
                 spec = GARMENTS[g]
@@ -156,8 +197,8 @@ class CyclistSynthesizer(Synthesizer):
             hem = None
             if len(texs) > 1:  # a hem on this part: rest-frame height below which is skin
                 sfx = name[len(name.split("_")[0]):]
-                hip = self.model.landmarks["hip_center" + sfx].point[2]
-                knee = self.model.landmarks["knee_center" + sfx].point[2]
+                hip = body.landmarks["hip_center" + sfx].point[2]
+                knee = body.landmarks["knee_center" + sfx].point[2]
                 hem = float(hip + SHORTS_HEM * (knee - hip))
             self.hems.append(hem)
         return [next(iter(t.values())) for t in self.part_textures]
@@ -187,7 +228,7 @@ class CyclistSynthesizer(Synthesizer):
 
     def radiance_at(self, t: float, cam_T_model: np.ndarray, dofs: np.ndarray):
         """Noise-free float image (H, W) and its rendering (at the render camera)."""
-        r = render(self.model, self.render_camera, cam_T_model, dofs,
+        r = render(self.subject, self.render_camera, cam_T_model, dofs,
                    extra_meshes=self.extra_meshes(t, cam_T_model, dofs))
         s = self.config.supersample
         H, W = self.config.height, self.config.width
@@ -204,7 +245,7 @@ class CyclistSynthesizer(Synthesizer):
                     albedo[sel] = self.albedo(i, pts[sel])
             for j, (_, _, _, value) in enumerate(self.bike_meshes):
                 albedo[pid == n_parts + j] = value
-            shade = lambert_shading(self.model, r, LIGHT_CAM, AMBIENT)
+            shade = lambert_shading(self.subject, r, LIGHT_CAM, AMBIENT)
             img.reshape(-1)[r.pixels] = albedo * shade
         if s > 1:
             img = img.reshape(H, s, W, s).mean(axis=(1, 3))
@@ -232,6 +273,8 @@ class CyclistSynthesizer(Synthesizer):
     def scene_meta(self) -> dict:
         sc = self.scene
         return {**sc.to_dict(),
+                "subject": self.subject_info or {"variation": 0.0,
+                                                 "note": "the subject is the tracking model"},
                 "crank_file": "crank.csv",
                 "meshes": [{"group": g, "material": m, "faces": len(mesh.faces),
                             "albedo": a} for g, m, mesh, a in self.bike_meshes],

@@ -43,7 +43,7 @@ CYCLIST_CADENCE_RANGE = (50.0, 110.0)
 _MODEL_DIRS = {"cycling-leg": "leg", "pvc-pipes": "pvc_pipes", "cyclist": "lower_body"}
 #: Config fields of the cyclist scene only: left out of meta.json when None (so the other
 #: scenes' meta.json stay byte-identical to those written before the fields existed).
-_CYCLIST_FIELDS = ("clothing", "cadence_range")
+_CYCLIST_FIELDS = ("clothing", "cadence_range", "subject_variation")
 LIGHT_CAM = (-0.3, -0.5, -1.0)  # towards the light, camera frame: above-left of the camera
 AMBIENT = 0.45
 
@@ -97,6 +97,11 @@ class SynthConfig:
     cadence_range : tuple of float or None
         Cyclist scene only (None there means (50, 110)): the cadence's knots are drawn
         uniformly in this range (rpm), from ``seed``.
+    subject_variation : float or None
+        Cyclist scene only: the drawn subject differs from the tracking model — each segment
+        length (thigh, shank, foot, pelvis width and height) and the body mass times
+        ``1 + v · U(-1, 1)`` (from ``[seed, 7]``); the frames show that subject, ``model/`` is
+        the tracking model. None: the subject is the model.
     """
 
     scene: str = "cycling-leg"
@@ -122,6 +127,7 @@ class SynthConfig:
     occluder_width_px: float = 40.0
     clothing: str | None = None
     cadence_range: tuple[float, float] | None = None
+    subject_variation: float | None = None
 
     def validate(self) -> "SynthConfig":
         """Check every field; raises :class:`InputError` naming the field."""
@@ -183,6 +189,8 @@ class SynthConfig:
             if not ok or not (0 < r[0] <= r[1] <= 300):
                 raise InputError(f"expected (low, high) rpm with 0 < low <= high <= 300, got "
                                  f"{r!r}", None, "cadence_range")
+        if self.subject_variation is not None:
+            number("subject_variation", 0.0, hi=0.3)
         return self
 
     def meta_dict(self) -> dict:
