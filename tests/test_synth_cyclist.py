@@ -449,3 +449,33 @@ def test_subject_differs_from_the_tracking_model_by_the_drawn_amount(body):
         SynthConfig(scene="cyclist", subject_variation=0.5).validate()
     with pytest.raises(ValueError, match="subject_variation"):
         SynthConfig(scene="cycling-leg", subject_variation=0.05).validate()
+
+
+def test_camera_preset_fills_the_options_not_given(tmp_path):
+    import json
+
+    from monotrack.camera import load_camera
+    from monotrack.cli import main
+
+    out = tmp_path / "p"
+    code = main(["synth", "--scene", "cyclist", "--camera-preset", "1080p240", "--size",
+                 "160x90", "--frames", "1", "--blur-samples", "2", "--format", "png",
+                 "--out", str(out), "--quiet"])
+    assert code == 0
+    cfg = json.loads((out / "meta.json").read_text())["config"]
+    assert (cfg["width"], cfg["height"]) == (160, 90)  # given: wins over the preset
+    assert cfg["fps"] == 240.0 and cfg["blur"] is True and cfg["shutter"] == 0.9
+    assert cfg["noise_sigma"] == 5.0 and cfg["camera_preset"] == "1080p240"
+    cam = load_camera(out / "camera.json")
+    assert cam.fx == pytest.approx(462.0 * 160 / 640)
+    # about the 69 degree field of view of a phone's main camera
+    assert math.degrees(2 * math.atan(0.5 * cam.width / cam.fx)) == pytest.approx(69.4, abs=0.1)
+
+
+def test_cli_rejects_a_camera_preset_outside_the_cyclist(tmp_path, capsys):
+    from monotrack.cli import main
+
+    code = main(["synth", "--camera-preset", "720p60", "--frames", "1", "--out",
+                 str(tmp_path / "o"), "--quiet"])
+    assert code == 2
+    assert "--camera-preset" in capsys.readouterr().err

@@ -19,7 +19,8 @@ def _size(text: str) -> tuple[int, int]:
 FIELD_FLAGS = {"noise_sigma": "--noise", "cadence_rpm": "--cadence", "output": "--format",
                "init_translation_m": "--init-translation", "occluder_start": "--occluder",
                "occluder_width_px": "--occluder-width", "width": "--size", "height": "--size",
-               "model_path": "--model", "cadence_range": "--cadence-range"}
+               "model_path": "--model", "cadence_range": "--cadence-range",
+               "camera_preset": "--camera-preset", "focal_640": "--camera-preset"}
 
 
 def _rpm_range(text: str) -> tuple[float, float]:
@@ -33,7 +34,7 @@ def _rpm_range(text: str) -> tuple[float, float]:
 
 
 def register(sub) -> None:
-    from monotrack.synth import CLOTHING, OUTPUTS, SYNTH_SCENES
+    from monotrack.synth import CAMERA_PRESETS, CLOTHING, OUTPUTS, SYNTH_SCENES
 
     p = sub.add_parser(
         "synth", help="render a synthetic pedalling sequence with exact ground truth",
@@ -44,11 +45,11 @@ def register(sub) -> None:
                    help="cycling-leg, pvc-pipes (one two-link model) or cyclist (the "
                         "lower-body model on a bicycle; docs/synth.md)")
     p.add_argument("--frames", type=int, default=600, help="number of frames (default 600)")
-    p.add_argument("--fps", type=float, default=60.0, help="frame rate (default 60)")
+    p.add_argument("--fps", type=float, default=None, help="frame rate (default 60)")
     p.add_argument("--seed", type=int, default=0,
                    help="seeds the texture, noise and init perturbation (default 0)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
-    p.add_argument("--size", default="640x480", metavar="WxH", help="image size (default 640x480)")
+    p.add_argument("--size", default=None, metavar="WxH", help="image size (default 640x480)")
     p.add_argument("--cadence", type=float, default=60.0, metavar="RPM",
                    help="crank revolutions per minute (default 60; not the cyclist's, see "
                         "--cadence-range)")
@@ -57,17 +58,21 @@ def register(sub) -> None:
                         "(default 50:110)")
     p.add_argument("--clothing", choices=CLOTHING, default=None,
                    help="cyclist: the body's look (default tights)")
+    p.add_argument("--camera-preset", choices=tuple(CAMERA_PRESETS), default=None,
+                   help="cyclist: a phone-like camera (size, fps, 69 deg field of view, blur, "
+                        "shutter, noise); options given explicitly win")
     p.add_argument("--subject-variation", type=float, default=None, metavar="V",
                    help="cyclist: draw a subject whose segment lengths and mass differ from "
                         "the tracking model's by up to this fraction (e.g. 0.06; recorded in "
                         "meta.json)")
     p.add_argument("--view", choices=("side", "oblique"), default="side")
-    p.add_argument("--noise", type=float, default=2.0, metavar="SIGMA",
+    p.add_argument("--noise", type=float, default=None, metavar="SIGMA",
                    help="Gaussian sensor noise, grey levels (default 2)")
-    p.add_argument("--blur", action="store_true", help="motion blur over the exposure")
+    p.add_argument("--blur", action="store_true", default=None,
+                   help="motion blur over the exposure")
     p.add_argument("--blur-samples", type=int, default=5, metavar="N",
                    help="renders averaged per blurred frame (default 5)")
-    p.add_argument("--shutter", type=float, default=0.5,
+    p.add_argument("--shutter", type=float, default=None,
                    help="exposure as a fraction of the frame period (default 0.5)")
     p.add_argument("--supersample", type=int, default=1, metavar="S",
                    help="render at S times the resolution and average: anti-aliased edges "
@@ -99,13 +104,26 @@ def register(sub) -> None:
 
 def _run(args) -> int:
     from monotrack.cli import flag_for
-    from monotrack.synth import SynthConfig, write_sequence
+    from monotrack.synth import SynthConfig, camera_preset_fields, write_sequence
 
-    width, height = _size(args.size)
-    cfg = SynthConfig(scene=args.scene, frames=args.frames, fps=args.fps, seed=args.seed,
+    # the defaults, or the camera preset's values, for the options not given
+    given = {"fps": args.fps, "noise_sigma": args.noise, "blur": args.blur,
+             "shutter": args.shutter}
+    preset = {}
+    if args.camera_preset is not None:
+        preset = camera_preset_fields(args.camera_preset)
+    fill = {"fps": 60.0, "noise_sigma": 2.0, "blur": False, "shutter": 0.5}
+    v = {k: given[k] if given[k] is not None else preset.get(k, fill[k]) for k in fill}
+    if args.size is not None:
+        width, height = _size(args.size)
+    else:
+        width, height = preset.get("width", 640), preset.get("height", 480)
+    cfg = SynthConfig(scene=args.scene, frames=args.frames, fps=v["fps"], seed=args.seed,
                       width=width, height=height, cadence_rpm=args.cadence, view=args.view,
-                      noise_sigma=args.noise, blur=args.blur, blur_samples=args.blur_samples,
-                      shutter=args.shutter, supersample=args.supersample, output=args.output,
+                      noise_sigma=v["noise_sigma"], blur=v["blur"],
+                      blur_samples=args.blur_samples, shutter=v["shutter"],
+                      supersample=args.supersample, output=args.output,
+                      camera_preset=args.camera_preset, focal_640=preset.get("focal_640"),
                       init_rotation_deg=args.init_rotation_deg,
                       init_translation_m=args.init_translation, init_dof_deg=args.init_dof_deg,
                       model_path=args.model, occluder_start=args.occluder,

@@ -18,11 +18,13 @@ from monotrack.synth._scenes import (
     make_scene,
 )
 from monotrack.synth._sequence import (
+    CAMERA_PRESETS,
     CLOTHING,
     OUTPUTS,
     SYNTH_SCENES,
     SynthConfig,
     Synthesizer,
+    camera_preset_fields,
     default_model_path,
     make_synthesizer,
     write_sequence,
@@ -31,6 +33,7 @@ from monotrack.synth._texture import SolidTexture
 
 __all__ = [
     "BICYCLE_ALBEDO",
+    "CAMERA_PRESETS",
     "CLOTHING",
     "OUTPUTS",
     "SCENES",
@@ -46,6 +49,7 @@ __all__ = [
     "SynthConfig",
     "Synthesizer",
     "bicycle_meshes",
+    "camera_preset_fields",
     "cycling_camera",
     "cyclist_camera",
     "default_model_path",

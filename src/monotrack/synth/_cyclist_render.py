@@ -171,7 +171,11 @@ class CyclistSynthesizer(Synthesizer):
 
     def _make_camera(self) -> tuple[Camera, np.ndarray, dict]:
         cfg = self.config
-        return cyclist_camera(self.scene, cfg.view, cfg.width, cfg.height)
+        camera, cam_T_world, info = cyclist_camera(
+            self.scene, cfg.view, cfg.width, cfg.height,
+            focal_640=900.0 if cfg.focal_640 is None else cfg.focal_640)
+        info["preset"] = cfg.camera_preset
+        return camera, cam_T_world, info
 
     def _garments(self, name: str) -> list[str]:
         kind = name.split("_")[0]

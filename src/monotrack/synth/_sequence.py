@@ -31,7 +31,8 @@ from monotrack.synth._texture import SolidTexture
 from monotrack.transforms import rvec_tvec_from_pose3
 
 __all__ = ["SynthConfig", "Synthesizer", "default_model_path", "write_sequence", "OUTPUTS",
-           "SYNTH_SCENES", "CLOTHING", "make_synthesizer"]
+           "SYNTH_SCENES", "CLOTHING", "CAMERA_PRESETS", "camera_preset_fields",
+           "make_synthesizer"]
 
 OUTPUTS = ("mp4", "png", "ffv1")
 #: Every scene of ``monotrack synth``: the two-link ones (:data:`SCENES`) and ``cyclist``.
@@ -43,7 +44,35 @@ CYCLIST_CADENCE_RANGE = (50.0, 110.0)
 _MODEL_DIRS = {"cycling-leg": "leg", "pvc-pipes": "pvc_pipes", "cyclist": "lower_body"}
 #: Config fields of the cyclist scene only: left out of meta.json when None (so the other
 #: scenes' meta.json stay byte-identical to those written before the fields existed).
-_CYCLIST_FIELDS = ("clothing", "cadence_range", "subject_variation")
+_CYCLIST_FIELDS = ("clothing", "cadence_range", "subject_variation", "camera_preset",
+                   "focal_640")
+
+#: Phone-like camera presets of the cyclist scene (hand-chosen, typical of a phone's main
+#: camera: 26 mm-equivalent lens, 69° horizontal field of view, ``fx = 0.722 · width``;
+#: exposure as a fraction of the frame period with motion blur; noise from the gain a short
+#: exposure needs indoors). No rolling shutter (not built).
+CAMERA_PRESETS = {
+    "1080p30": {"width": 1920, "height": 1080, "fps": 30.0, "focal_640": 462.0, "blur": True,
+                "shutter": 0.5, "noise_sigma": 2.5},
+    "720p60": {"width": 1280, "height": 720, "fps": 60.0, "focal_640": 462.0, "blur": True,
+               "shutter": 0.5, "noise_sigma": 3.0},
+    "1080p240": {"width": 1920, "height": 1080, "fps": 240.0, "focal_640": 462.0, "blur": True,
+                 "shutter": 0.9, "noise_sigma": 5.0},
+}
+
+
+def camera_preset_fields(name: str) -> dict:
+    """The :class:`SynthConfig` fields a camera preset sets (``camera_preset`` included).
+
+    Raises
+    ------
+    InputError
+        An unknown preset name.
+    """
+    if name not in CAMERA_PRESETS:
+        raise InputError(f"expected one of {list(CAMERA_PRESETS)}, got {name!r}", None,
+                         "camera_preset")
+    return {"camera_preset": name, **CAMERA_PRESETS[name]}
 LIGHT_CAM = (-0.3, -0.5, -1.0)  # towards the light, camera frame: above-left of the camera
 AMBIENT = 0.45
 
@@ -102,6 +131,12 @@ class SynthConfig:
         length (thigh, shank, foot, pelvis width and height) and the body mass times
         ``1 + v · U(-1, 1)`` (from ``[seed, 7]``); the frames show that subject, ``model/`` is
         the tracking model. None: the subject is the model.
+    camera_preset : str or None
+        Cyclist scene only: the name of the :data:`CAMERA_PRESETS` entry the size, fps, focal
+        length, blur, shutter and noise were taken from (:func:`camera_preset_fields`;
+        recorded, not applied here).
+    focal_640 : float or None
+        Cyclist scene only: ``fx = fy = focal_640 · width / 640`` (None: 900, the leg scene's).
     """
 
     scene: str = "cycling-leg"
@@ -128,6 +163,8 @@ class SynthConfig:
     clothing: str | None = None
     cadence_range: tuple[float, float] | None = None
     subject_variation: float | None = None
+    camera_preset: str | None = None
+    focal_640: float | None = None
 
     def validate(self) -> "SynthConfig":
         """Check every field; raises :class:`InputError` naming the field."""
@@ -191,6 +228,11 @@ class SynthConfig:
                                  f"{r!r}", None, "cadence_range")
         if self.subject_variation is not None:
             number("subject_variation", 0.0, hi=0.3)
+        if self.camera_preset is not None and self.camera_preset not in CAMERA_PRESETS:
+            raise InputError(f"expected one of {list(CAMERA_PRESETS)}, got "
+                             f"{self.camera_preset!r}", None, "camera_preset")
+        if self.focal_640 is not None:
+            number("focal_640", 0.0, lo_open=True)
         return self
 
     def meta_dict(self) -> dict:
