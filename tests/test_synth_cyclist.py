@@ -479,3 +479,37 @@ def test_cli_rejects_a_camera_preset_outside_the_cyclist(tmp_path, capsys):
                  str(tmp_path / "o"), "--quiet"])
     assert code == 2
     assert "--camera-preset" in capsys.readouterr().err
+
+
+def test_room_background_is_behind_the_body_and_textured():
+    from monotrack.synth import SynthConfig, make_synthesizer
+
+    imgs, rends = {}, {}
+    for bg in ("plain", "room"):
+        synth = make_synthesizer(SynthConfig(scene="cyclist", frames=2, fps=60.0, seed=4,
+                                             width=SIZE[0], height=SIZE[1], noise_sigma=0.0,
+                                             background=bg))
+        T, Q = synth.truth(np.array([0.0]))
+        imgs[bg], rends[bg] = synth.radiance_at(0.0, T[0], Q[0])
+    n_body = len(synth.model.part_names)
+    n_bike = len(synth.bike_meshes)
+    plain, room = rends["plain"], rends["room"]
+    # the room fills the side view, and is drawn only where neither body nor bike is
+    assert room.mask.all() and not plain.mask.all()
+    np.testing.assert_array_equal(room.part_id[plain.mask], plain.part_id[plain.mask])
+    np.testing.assert_array_equal(imgs["room"][plain.mask], imgs["plain"][plain.mask])
+    floor = room.part_id == n_body + n_bike
+    wall = room.part_id == n_body + n_bike + 1
+    assert floor.any() and wall.any()
+    rows_floor = np.flatnonzero(floor.any(axis=1))
+    rows_wall = np.flatnonzero(wall.any(axis=1))
+    assert rows_floor.min() > rows_wall.min()  # the floor below the horizon
+    # the floor's points lie on the ground plane, the wall's on its plane (world frame)
+    pts = room.points_model
+    np.testing.assert_allclose(pts[floor][:, 2], -synth.scene.bike.bb_height, atol=1e-9)
+    np.testing.assert_allclose(pts[wall][:, 1], synth.room.geometry.wall_y, atol=1e-9)
+    # textured: planks with seams on the floor, a poster on the wall
+    floor_albedo = synth.room.albedo("floor", pts[floor])
+    wall_albedo = synth.room.albedo("wall", pts[wall])
+    assert floor_albedo.std() > 8 and (floor_albedo == 60.0).mean() > 0.005
+    assert wall_albedo.std() > 5

@@ -21,6 +21,7 @@ from monotrack.model._body import DELEVA_MALE_MASS_FRACTIONS
 from monotrack.render import lambert_shading, render
 from monotrack.synth._bicycle import BICYCLE_ALBEDO, bicycle_meshes
 from monotrack.synth._cyclist import CadenceProfile, CyclistScene
+from monotrack.synth._room import Room, RoomGeometry
 from monotrack.synth._scenes import _look_at
 from monotrack.synth._sequence import (
     AMBIENT,
@@ -121,6 +122,7 @@ class CyclistSynthesizer(Synthesizer):
     @staticmethod
     def _resolve(config: SynthConfig) -> SynthConfig:
         return replace(config, clothing=config.clothing or "tights",
+                       background=config.background or "plain",
                        cadence_range=tuple(float(v) for v in
                                            (config.cadence_range or CYCLIST_CADENCE_RANGE)))
 
@@ -175,6 +177,11 @@ class CyclistSynthesizer(Synthesizer):
             self.scene, cfg.view, cfg.width, cfg.height,
             focal_640=900.0 if cfg.focal_640 is None else cfg.focal_640)
         info["preset"] = cfg.camera_preset
+        self.room = None
+        if cfg.background == "room":
+            # the floor starts 0.3 m in front of the camera (faces behind it are not drawn)
+            self.room = Room(RoomGeometry(), -self.scene.bike.bb_height,
+                             float(info["center_world"][1]) + 0.3, cfg.seed)
         return camera, cam_T_world, info
 
     def _garments(self, name: str) -> list[str]:
@@ -227,8 +234,11 @@ class CyclistSynthesizer(Synthesizer):
         """``(mesh, cam_T_mesh)`` of every bicycle mesh at time ``t`` for this body pose."""
         world_T_model = np.linalg.inv(self.cam_T_world) @ cam_T_model
         poses = self.scene.bike_poses(np.array([t]), world_T_model[None], dofs[None])
-        return [(mesh, self.cam_T_world @ poses[group][0])
-                for group, _, mesh, _ in self.bike_meshes]
+        out = [(mesh, self.cam_T_world @ poses[group][0])
+               for group, _, mesh, _ in self.bike_meshes]
+        if self.room is not None:
+            out += [(mesh, self.cam_T_world) for _, mesh in self.room.meshes]
+        return out
 
     def radiance_at(self, t: float, cam_T_model: np.ndarray, dofs: np.ndarray):
         """Noise-free float image (H, W) and its rendering (at the render camera)."""
@@ -249,6 +259,11 @@ class CyclistSynthesizer(Synthesizer):
                     albedo[sel] = self.albedo(i, pts[sel])
             for j, (_, _, _, value) in enumerate(self.bike_meshes):
                 albedo[pid == n_parts + j] = value
+            if self.room is not None:
+                for j, (name, _) in enumerate(self.room.meshes):
+                    sel = pid == n_parts + len(self.bike_meshes) + j
+                    if sel.any():
+                        albedo[sel] = self.room.albedo(name, pts[sel])
             shade = lambert_shading(self.subject, r, LIGHT_CAM, AMBIENT)
             img.reshape(-1)[r.pixels] = albedo * shade
         if s > 1:
@@ -300,4 +315,7 @@ class CyclistSynthesizer(Synthesizer):
                            if h is not None},
             "note": "texture on the body's own surface: no cloth geometry (jeans are not loose)"}
         d["bicycle"] = {"albedo": dict(BICYCLE_ALBEDO), "texture": "none (uniform albedo)"}
+        if self.room is not None:
+            d["background"] = {"kind": "room", **self.room.to_dict(),
+                               "beyond": "the plain gradient where the room does not reach"}
         return d

@@ -31,7 +31,7 @@ from monotrack.synth._texture import SolidTexture
 from monotrack.transforms import rvec_tvec_from_pose3
 
 __all__ = ["SynthConfig", "Synthesizer", "default_model_path", "write_sequence", "OUTPUTS",
-           "SYNTH_SCENES", "CLOTHING", "CAMERA_PRESETS", "camera_preset_fields",
+           "SYNTH_SCENES", "CLOTHING", "CAMERA_PRESETS", "BACKGROUNDS", "camera_preset_fields",
            "make_synthesizer"]
 
 OUTPUTS = ("mp4", "png", "ffv1")
@@ -45,7 +45,9 @@ _MODEL_DIRS = {"cycling-leg": "leg", "pvc-pipes": "pvc_pipes", "cyclist": "lower
 #: Config fields of the cyclist scene only: left out of meta.json when None (so the other
 #: scenes' meta.json stay byte-identical to those written before the fields existed).
 _CYCLIST_FIELDS = ("clothing", "cadence_range", "subject_variation", "camera_preset",
-                   "focal_640")
+                   "focal_640", "background")
+#: Backgrounds of the cyclist scene: the leg scene's light gradient, or a textured room.
+BACKGROUNDS = ("plain", "room")
 
 #: Phone-like camera presets of the cyclist scene (hand-chosen, typical of a phone's main
 #: camera: 26 mm-equivalent lens, 69° horizontal field of view, ``fx = 0.722 · width``;
@@ -137,6 +139,9 @@ class SynthConfig:
         recorded, not applied here).
     focal_640 : float or None
         Cyclist scene only: ``fx = fy = focal_640 · width / 640`` (None: 900, the leg scene's).
+    background : {"plain", "room"} or None
+        Cyclist scene only (None there means ``"plain"``): the leg scene's light gradient, or a
+        textured room (wooden floor, painted wall with a door and a poster).
     """
 
     scene: str = "cycling-leg"
@@ -165,6 +170,7 @@ class SynthConfig:
     subject_variation: float | None = None
     camera_preset: str | None = None
     focal_640: float | None = None
+    background: str | None = None
 
     def validate(self) -> "SynthConfig":
         """Check every field; raises :class:`InputError` naming the field."""
@@ -233,6 +239,9 @@ class SynthConfig:
                              f"{self.camera_preset!r}", None, "camera_preset")
         if self.focal_640 is not None:
             number("focal_640", 0.0, lo_open=True)
+        if self.background is not None and self.background not in BACKGROUNDS:
+            raise InputError(f"expected one of {list(BACKGROUNDS)}, got {self.background!r}",
+                             None, "background")
         return self
 
     def meta_dict(self) -> dict:
