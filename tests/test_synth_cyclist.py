@@ -513,3 +513,19 @@ def test_room_background_is_behind_the_body_and_textured():
     wall_albedo = synth.room.albedo("wall", pts[wall])
     assert floor_albedo.std() > 8 and (floor_albedo == 60.0).mean() > 0.005
     assert wall_albedo.std() > 5
+
+
+def test_cyclist_bytes_do_not_depend_on_run_or_workers(tmp_path):
+    from monotrack.synth import SynthConfig, write_sequence
+
+    cfg = SynthConfig(scene="cyclist", frames=8, fps=60.0, seed=6, width=96, height=72,
+                      output="png", view="oblique", clothing="shorts", background="room",
+                      subject_variation=0.05)
+    a, b = tmp_path / "a", tmp_path / "b"
+    write_sequence(cfg, a, workers=1)
+    write_sequence(cfg, b, workers=2)
+    files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file()
+                   and p.name != ".monotrack.lock")
+    assert len(files) > 15
+    for f in files:
+        assert (a / f).read_bytes() == (b / f).read_bytes(), f
