@@ -529,3 +529,12 @@ def test_cyclist_bytes_do_not_depend_on_run_or_workers(tmp_path):
     assert len(files) > 15
     for f in files:
         assert (a / f).read_bytes() == (b / f).read_bytes(), f
+
+
+@pytest.mark.parametrize("kw,match", [
+    ({"crank_length": -0.17}, "crank_length"), ({"wheel_radius": float("nan")}, "wheel_radius"),
+    ({"saddle_top": (0.0, 0.0)}, "saddle_top"), ({"pedal_y": 0.08}, "outboard"),
+])
+def test_bicycle_geometry_rejects_bad_numbers(kw, match):
+    with pytest.raises(ValueError, match=match):
+        BicycleGeometry(**kw)

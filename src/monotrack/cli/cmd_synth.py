@@ -38,9 +38,11 @@ def register(sub) -> None:
 
     p = sub.add_parser(
         "synth", help="render a synthetic pedalling sequence with exact ground truth",
-        description="Render a synthetic pedalling sequence (dark textured tights on white, one "
-                    "leg, camera on the right of the bike) and write video or PNG frames, "
-                    "camera.json, model/, truth.csv, init.json and meta.json to DIR.")
+        description="Render a synthetic pedalling sequence (cycling-leg, pvc-pipes: dark "
+                    "textured tights on white, one leg, camera on the right of the bike; "
+                    "cyclist: the lower body on a bicycle) and write video or PNG frames, "
+                    "camera.json, model/, truth.csv, init.json and meta.json (cyclist: also "
+                    "crank.csv) to DIR.")
     p.add_argument("--scene", choices=SYNTH_SCENES, default="cycling-leg",
                    help="cycling-leg, pvc-pipes (one two-link model) or cyclist (the "
                         "lower-body model on a bicycle; docs/synth.md)")

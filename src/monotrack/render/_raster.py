@@ -3,11 +3,13 @@
 Every triangle facing the camera is projected with :meth:`Camera.project` (lens distortion
 included at the vertices; edges are straight in the image), and every pixel centre inside its
 projection becomes a candidate ``(face, pixel)`` pair. The candidates of all faces are made at
-once from the faces' bounding boxes (``np.repeat`` over box sizes), tested with the three edge
+once from per-row spans of each face's bounding box (the row's crossing of the triangle's edges,
+one pixel margin; ``np.repeat`` over rows, then over span lengths), tested with the three edge
 functions, given the exact depth of the pixel's viewing ray on the face's plane, and the nearest
 candidate of each pixel wins (a true Z-buffer, no depth sorting heuristics). The winner's
 surface point is the ray–plane intersection, expressed in the part's rest model frame: texture
-looked up there is perspective-correct by construction.
+looked up there is perspective-correct by construction. Extra rigid meshes (scenery) can share
+the Z-buffer (:func:`render`'s ``extra_meshes``).
 """
 
 from __future__ import annotations

@@ -107,6 +107,26 @@ class BicycleGeometry:
     stem_length: float = 0.10
     bar_width: float = 0.42
 
+    def __post_init__(self):
+        for name, value in asdict(self).items():
+            values = value if isinstance(value, (tuple, list)) else (value,)
+            if not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                       and math.isfinite(v) for v in values):
+                raise ValueError(f"BicycleGeometry.{name}: expected finite numbers, got "
+                                 f"{value!r}")
+            if name != "saddle_top" and values[0] <= 0:
+                raise ValueError(f"BicycleGeometry.{name}: expected a positive number, got "
+                                 f"{value!r}")
+        if len(self.saddle_top) != 3:
+            raise ValueError(f"BicycleGeometry.saddle_top: expected (x, y, z), got "
+                             f"{self.saddle_top!r}")
+        if not self.crank_y < self.pedal_y - 0.03:  # the pedal axle has a length
+            raise ValueError(f"BicycleGeometry: the pedal centres (pedal_y {self.pedal_y}) must "
+                             f"be outboard of the crank arms (crank_y {self.crank_y})")
+        if not (self.bb_drop < self.chainstay and self.chainring_radius < self.crank_length):
+            raise ValueError("BicycleGeometry: expected bb_drop < chainstay and "
+                             "chainring_radius < crank_length")
+
     # ------------------------------------------------------------------ derived points
     @property
     def bb_height(self) -> float:
