@@ -520,7 +520,7 @@ def test_cyclist_bytes_do_not_depend_on_run_or_workers(tmp_path):
 
     cfg = SynthConfig(scene="cyclist", frames=8, fps=60.0, seed=6, width=96, height=72,
                       output="png", view="oblique", clothing="shorts", background="room",
-                      subject_variation=0.05)
+                      subject_variation=0.05, lighting="varying")
     a, b = tmp_path / "a", tmp_path / "b"
     write_sequence(cfg, a, workers=1)
     write_sequence(cfg, b, workers=2)
@@ -538,3 +538,28 @@ def test_cyclist_bytes_do_not_depend_on_run_or_workers(tmp_path):
 def test_bicycle_geometry_rejects_bad_numbers(kw, match):
     with pytest.raises(ValueError, match=match):
         BicycleGeometry(**kw)
+
+
+def test_varying_lighting_changes_exposure_and_light_smoothly():
+    from monotrack.synth import SynthConfig, make_synthesizer
+
+    kw = {"scene": "cyclist", "frames": 600, "fps": 60.0, "seed": 8, "width": 160,
+          "height": 120, "noise_sigma": 0.0}
+    var = make_synthesizer(SynthConfig(**kw, lighting="varying"))
+    const = make_synthesizer(SynthConfig(**kw))
+    t = np.linspace(0.0, 10.0, 1001)
+    gains = np.array([var.light_at(x)[1] for x in t])
+    lights = np.array([var.light_at(x)[0] for x in t])
+    assert gains.min() >= 0.85 and gains.max() <= 1.15 and np.ptp(gains) > 0.05
+    np.testing.assert_allclose(np.linalg.norm(lights, axis=1),
+                               np.linalg.norm(const.light_at(0.0)[0]), rtol=1e-12)
+    turn = np.degrees(np.arccos(np.clip(lights @ lights[0] / np.sum(lights[0] ** 2), -1, 1)))
+    assert turn.max() > 3.0 and np.abs(np.diff(gains)).max() < 0.01  # smooth over 10 ms
+    # the gain is the exposure: the background scales with it, the constant scene does not
+    T, Q = var.truth(np.array([0.0]))
+    k = int(np.argmax(np.abs(gains - 1.0)))
+    a = var.radiance_at(t[k], T[0], Q[0])[0]
+    b = const.radiance_at(t[k], T[0], Q[0])[0]
+    empty = ~const.radiance_at(t[k], T[0], Q[0])[1].mask
+    np.testing.assert_allclose(a[empty], gains[k] * b[empty], rtol=1e-6)
+    assert const.light_at(3.0)[1] == 1.0

@@ -62,6 +62,9 @@ def register(sub) -> None:
                    help="cyclist: the body's look (default tights)")
     p.add_argument("--background", choices=("plain", "room"), default=None,
                    help="cyclist: the light gradient (default) or a textured room")
+    p.add_argument("--lighting", choices=("constant", "varying"), default=None,
+                   help="cyclist: constant light (default), or slow drawn changes of exposure "
+                        "and light direction")
     p.add_argument("--camera-preset", choices=tuple(CAMERA_PRESETS), default=None,
                    help="cyclist: a phone-like camera (size, fps, 69 deg field of view, blur, "
                         "shutter, noise); options given explicitly win")
@@ -135,7 +138,8 @@ def _run(args) -> int:
                       occluder_width_px=args.occluder_width, clothing=args.clothing,
                       cadence_range=None if args.cadence_range is None
                       else _rpm_range(args.cadence_range),
-                      subject_variation=args.subject_variation, background=args.background)
+                      subject_variation=args.subject_variation, background=args.background,
+                      lighting=args.lighting)
     try:
         cfg.validate()
     except InputError as exc:  # name the option rather than the config field

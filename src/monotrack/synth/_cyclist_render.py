@@ -31,6 +31,7 @@ from monotrack.synth._sequence import (
     Synthesizer,
 )
 from monotrack.synth._texture import SolidTexture
+from monotrack.transforms import rotation_about_axis
 
 __all__ = ["CyclistSynthesizer", "cyclist_camera"]
 
@@ -47,6 +48,30 @@ GARMENTS = {
     # denim: mid-dark, faded over large areas plus a weave finer than a pixel at 2.5 m
     "denim": {"albedo_range": (55.0, 115.0), "cells_m": (0.096, 0.048, 0.004, 0.002), "key": 6},
 }
+#: Varying lighting: (name, low, high) of each drawn ramp.
+LIGHTING_RANGES = (("gain", 0.85, 1.15), ("azimuth_deg", -25.0, 25.0),
+                   ("elevation_deg", -10.0, 10.0))
+
+
+def _draw_ramps(seed, duration: float, lo: float, hi: float,
+                segment_s: tuple[float, float] = (1.0, 4.0)) -> tuple[np.ndarray, np.ndarray]:
+    """Knot times (from 0, one past ``duration``) and values ``U(lo, hi)``."""
+    rng = np.random.default_rng(seed)
+    times = [0.0]
+    while times[-1] <= duration:
+        times.append(times[-1] + rng.uniform(*segment_s))
+    return np.array(times), rng.uniform(lo, hi, size=len(times))
+
+
+def _eval_ramps(t: np.ndarray, kt: np.ndarray, kv: np.ndarray) -> np.ndarray:
+    """Cosine ramps between knots (C1, within the knots' range), constant outside."""
+    i = np.clip(np.searchsorted(kt, t, side="right") - 1, 0, kt.size - 1)
+    j = np.minimum(i + 1, kt.size - 1)
+    h = np.where(j > i, kt[j] - kt[i], 1.0)
+    tau = np.where(j > i, np.clip((t - kt[i]) / h, 0.0, 1.0), 0.0)
+    return kv[i] + (kv[j] - kv[i]) * 0.5 * (1.0 - np.cos(np.pi * tau))
+
+
 #: The lengths the drawn subject's differ in (build_lower_body's ``lengths`` keys).
 SUBJECT_LENGTHS = ("thigh", "shank", "foot", "pelvis_width", "pelvis_height")
 #: The hem of the shorts: this fraction of the way from the hip centre down to the knee centre.
@@ -123,6 +148,7 @@ class CyclistSynthesizer(Synthesizer):
     def _resolve(config: SynthConfig) -> SynthConfig:
         return replace(config, clothing=config.clothing or "tights",
                        background=config.background or "plain",
+                       lighting=config.lighting or "constant",
                        cadence_range=tuple(float(v) for v in
                                            (config.cadence_range or CYCLIST_CADENCE_RANGE)))
 
@@ -166,6 +192,10 @@ class CyclistSynthesizer(Synthesizer):
         duration = (cfg.frames - 1) / float(cfg.fps) + _CADENCE_MARGIN_S
         cadence = CadenceProfile.draw([cfg.seed, 4], duration, rpm_range=cfg.cadence_range)
         scene = CyclistScene(self.subject, cadence)
+        self.lighting = None
+        if cfg.lighting == "varying":
+            self.lighting = {name: _draw_ramps([cfg.seed, 9, k], duration, lo, hi)
+                             for k, (name, lo, hi) in enumerate(LIGHTING_RANGES)}
         self.bike_meshes = [(group, material, mesh, BICYCLE_ALBEDO[material])
                             for group, items in bicycle_meshes(scene.bike).items()
                             for material, mesh in items]
@@ -248,6 +278,7 @@ class CyclistSynthesizer(Synthesizer):
         H, W = self.config.height, self.config.width
         img = np.repeat(np.repeat(self.background, s, 0), s, 1) if s > 1 else \
             self.background.copy()
+        light, gain = self.light_at(t)
         if r.pixels.size:
             pid = r.flat("part_id")
             pts = r.flat("points_model")
@@ -264,11 +295,24 @@ class CyclistSynthesizer(Synthesizer):
                     sel = pid == n_parts + len(self.bike_meshes) + j
                     if sel.any():
                         albedo[sel] = self.room.albedo(name, pts[sel])
-            shade = lambert_shading(self.subject, r, LIGHT_CAM, AMBIENT)
+            shade = lambert_shading(self.subject, r, light, AMBIENT)
             img.reshape(-1)[r.pixels] = albedo * shade
+        if gain != 1.0:
+            img = img * np.float32(gain)
         if s > 1:
             img = img.reshape(H, s, W, s).mean(axis=(1, 3))
         return img, r
+
+    def light_at(self, t: float) -> tuple[np.ndarray, float]:
+        """Direction towards the light (camera frame, (3,)) and exposure gain at time ``t``."""
+        if self.lighting is None:
+            return np.asarray(LIGHT_CAM, float), 1.0
+        v = {name: float(_eval_ramps(np.array([t]), *self.lighting[name])[0])
+             for name, _, _ in LIGHTING_RANGES}
+        light = (rotation_about_axis([0.0, 1.0, 0.0], np.radians(v["azimuth_deg"]))
+                 @ rotation_about_axis([1.0, 0.0, 0.0], np.radians(v["elevation_deg"]))
+                 @ np.asarray(LIGHT_CAM, float))
+        return light, v["gain"]
 
     def _radiance_at(self, t: float, cam_T_model: np.ndarray, dofs: np.ndarray) -> np.ndarray:
         return self.radiance_at(t, cam_T_model, dofs)[0]
@@ -315,6 +359,15 @@ class CyclistSynthesizer(Synthesizer):
                            if h is not None},
             "note": "texture on the body's own surface: no cloth geometry (jeans are not loose)"}
         d["bicycle"] = {"albedo": dict(BICYCLE_ALBEDO), "texture": "none (uniform albedo)"}
+        if self.lighting is not None:
+            d["lighting"] = {
+                "law": "cosine ramps between knots drawn every U(1, 4) s, values U(lo, hi); "
+                       "gain multiplies the whole image, the light (LIGHT_CAM) is turned by "
+                       "R_y(azimuth) R_x(elevation) in the camera frame",
+                "seed": "[seed, 9, k]",
+                **{name: {"range": [lo, hi], "knot_times_s": self.lighting[name][0].tolist(),
+                          "knot_values": self.lighting[name][1].tolist()}
+                   for name, lo, hi in LIGHTING_RANGES}}
         if self.room is not None:
             d["background"] = {"kind": "room", **self.room.to_dict(),
                                "beyond": "the plain gradient where the room does not reach"}

@@ -45,9 +45,11 @@ _MODEL_DIRS = {"cycling-leg": "leg", "pvc-pipes": "pvc_pipes", "cyclist": "lower
 #: Config fields of the cyclist scene only: left out of meta.json when None (so the other
 #: scenes' meta.json stay byte-identical to those written before the fields existed).
 _CYCLIST_FIELDS = ("clothing", "cadence_range", "subject_variation", "camera_preset",
-                   "focal_640", "background")
+                   "focal_640", "background", "lighting")
 #: Backgrounds of the cyclist scene: the leg scene's light gradient, or a textured room.
 BACKGROUNDS = ("plain", "room")
+#: Lighting of the cyclist scene: constant, or slow drawn changes (exposure and light direction).
+LIGHTING = ("constant", "varying")
 
 #: Phone-like camera presets of the cyclist scene (hand-chosen, typical of a phone's main
 #: camera: 26 mm-equivalent lens, 69° horizontal field of view, ``fx = 0.722 · width``;
@@ -142,6 +144,10 @@ class SynthConfig:
     background : {"plain", "room"} or None
         Cyclist scene only (None there means ``"plain"``): the leg scene's light gradient, or a
         textured room (wooden floor, painted wall with a door and a poster).
+    lighting : {"constant", "varying"} or None
+        Cyclist scene only (None there means ``"constant"``): ``varying`` changes the exposure
+        (a gain on the whole image, 0.85-1.15) and turns the light (azimuth ±25°, elevation
+        ±10°) along smooth ramps drawn from ``[seed, 9]``.
     """
 
     scene: str = "cycling-leg"
@@ -171,6 +177,7 @@ class SynthConfig:
     camera_preset: str | None = None
     focal_640: float | None = None
     background: str | None = None
+    lighting: str | None = None
 
     def validate(self) -> "SynthConfig":
         """Check every field; raises :class:`InputError` naming the field."""
@@ -242,6 +249,9 @@ class SynthConfig:
         if self.background is not None and self.background not in BACKGROUNDS:
             raise InputError(f"expected one of {list(BACKGROUNDS)}, got {self.background!r}",
                              None, "background")
+        if self.lighting is not None and self.lighting not in LIGHTING:
+            raise InputError(f"expected one of {list(LIGHTING)}, got {self.lighting!r}", None,
+                             "lighting")
         return self
 
     def meta_dict(self) -> dict:
