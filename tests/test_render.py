@@ -247,3 +247,17 @@ def test_extra_meshes_share_the_zbuffer(leg):
         assert shade.shape == r.pixels.shape and np.all((shade >= 0) & (shade <= 1))
     with pytest.raises(ValueError, match=r"extra_meshes\[0\]"):
         render(leg, CAM, T, q, extra_meshes=[(box, np.eye(3))])
+
+
+def test_rows_render_exactly_the_band(leg):
+    T = _side_pose()
+    q = [0.8, 0.05, 0.02]
+    full = render(leg, CAM, T, q)
+    v = np.flatnonzero(full.mask.any(axis=1))
+    v0, v1 = int(v[len(v) // 3]), int(v[2 * len(v) // 3])
+    band = render(leg, CAM, T, q, rows=(v0, v1))
+    inside = np.zeros(CAM.height, bool)
+    inside[v0:v1] = True
+    assert band.mask[inside].any() and not band.mask[~inside].any()
+    np.testing.assert_array_equal(band.depth[inside], full.depth[inside])
+    np.testing.assert_array_equal(band.face_id[inside], full.face_id[inside])

@@ -563,3 +563,29 @@ def test_varying_lighting_changes_exposure_and_light_smoothly():
     empty = ~const.radiance_at(t[k], T[0], Q[0])[1].mask
     np.testing.assert_allclose(a[empty], gains[k] * b[empty], rtol=1e-6)
     assert const.light_at(3.0)[1] == 1.0
+
+
+def test_rolling_shutter_draws_each_band_at_its_rows_time():
+    from monotrack.synth import SynthConfig, make_synthesizer
+
+    kw = {"scene": "cyclist", "frames": 2, "fps": 60.0, "seed": 1, "width": 160, "height": 120,
+          "noise_sigma": 0.0}
+    rs = make_synthesizer(SynthConfig(**kw, rolling_shutter_s=0.012))
+    gs = make_synthesizer(SynthConfig(**kw))
+    edges = rs.rolling_bands()
+    assert len(edges) - 1 == 24 and edges[0] == 0 and edges[-1] == 120
+    t = 0.1
+    T, Q = rs.truth(np.array([t]))
+    img = rs._radiance_at(t, T[0], Q[0])
+    for b in (0, 11, 23):
+        v0, v1 = edges[b], edges[b + 1]
+        tb = t + 0.012 * (0.5 * (v0 + v1) / 120 - 0.5)
+        Tb, Qb = gs.truth(np.array([tb]))
+        np.testing.assert_array_equal(img[v0:v1], gs._radiance_at(tb, Tb[0], Qb[0])[v0:v1])
+    # the image is not a global-shutter one: the moving legs and cranks are skewed
+    assert np.abs(img - gs._radiance_at(t, T[0], Q[0])).max() > 20
+    zero = make_synthesizer(SynthConfig(**kw, rolling_shutter_s=0.0))
+    np.testing.assert_array_equal(zero._radiance_at(t, T[0], Q[0]),
+                                  gs._radiance_at(t, T[0], Q[0]))
+    with pytest.raises(ValueError, match="rolling_shutter_s"):
+        SynthConfig(**kw, rolling_shutter_s=0.02).validate()  # longer than a frame

@@ -20,7 +20,8 @@ FIELD_FLAGS = {"noise_sigma": "--noise", "cadence_rpm": "--cadence", "output": "
                "init_translation_m": "--init-translation", "occluder_start": "--occluder",
                "occluder_width_px": "--occluder-width", "width": "--size", "height": "--size",
                "model_path": "--model", "cadence_range": "--cadence-range",
-               "camera_preset": "--camera-preset", "focal_640": "--camera-preset"}
+               "camera_preset": "--camera-preset", "focal_640": "--camera-preset",
+               "rolling_shutter_s": "--camera-preset"}
 
 
 def _rpm_range(text: str) -> tuple[float, float]:
@@ -67,7 +68,7 @@ def register(sub) -> None:
                         "and light direction")
     p.add_argument("--camera-preset", choices=tuple(CAMERA_PRESETS), default=None,
                    help="cyclist: a phone-like camera (size, fps, 69 deg field of view, blur, "
-                        "shutter, noise); options given explicitly win")
+                        "shutter, noise, rolling shutter); options given explicitly win")
     p.add_argument("--subject-variation", type=float, default=None, metavar="V",
                    help="cyclist: draw a subject whose segment lengths and mass differ from "
                         "the tracking model's by up to this fraction (e.g. 0.06; recorded in "
@@ -131,6 +132,7 @@ def _run(args) -> int:
                       blur_samples=args.blur_samples, shutter=v["shutter"],
                       supersample=args.supersample, output=args.output,
                       camera_preset=args.camera_preset, focal_640=preset.get("focal_640"),
+                      rolling_shutter_s=preset.get("rolling_shutter_s"),
                       init_rotation_deg=args.init_rotation_deg,
                       init_translation_m=args.init_translation, init_dof_deg=args.init_dof_deg,
                       model_path=args.model, occluder_start=args.occluder,

@@ -165,8 +165,8 @@ def _part_arrays(meshes, cam_T_parts: np.ndarray, cull: bool):
 def render(model: ArticulatedModel, camera: Camera, cam_T_model: gtsam.Pose3 | ArrayLike,
            dofs: ArrayLike | None = None, shader=None, cull_back_faces: bool = True,
            kinematics: Kinematics | None = None,
-           extra_meshes: Sequence[tuple[trimesh.Trimesh, ArrayLike]] | None = None
-           ) -> Rendering:
+           extra_meshes: Sequence[tuple[trimesh.Trimesh, ArrayLike]] | None = None,
+           rows: tuple[int, int] | None = None) -> Rendering:
     """Rasterise an articulated model with a Z-buffer.
 
     Parameters
@@ -193,6 +193,9 @@ def render(model: ArticulatedModel, camera: Camera, cam_T_model: gtsam.Pose3 | A
         camera): scenery such as a bicycle. Extra mesh ``j`` gets ``part_id`` ``n_parts + j``
         (``len(model.part_names) + j``); :func:`lambert_shading` and
         :func:`surface_barycentrics` handle them. None (default): the model alone.
+    rows : (int, int), optional
+        Rasterise only the image rows ``v0 <= v < v1`` (the others stay empty): a band of a
+        rolling-shutter image. The band's pixels are exactly those of the full render.
 
     Returns
     -------
@@ -230,8 +233,11 @@ def render(model: ArticulatedModel, camera: Camera, cam_T_model: gtsam.Pose3 | A
     zmin, zmax = zv.min(axis=1), zv.max(axis=1)
     x0 = np.maximum(np.ceil(P[:, :, 0].min(axis=1)), 0).astype(np.int64)
     x1 = np.minimum(np.floor(P[:, :, 0].max(axis=1)), W - 1).astype(np.int64)
-    y0 = np.maximum(np.ceil(P[:, :, 1].min(axis=1)), 0).astype(np.int64)
-    y1 = np.minimum(np.floor(P[:, :, 1].max(axis=1)), H - 1).astype(np.int64)
+    v_lo, v_hi = 0, H - 1
+    if rows is not None:
+        v_lo, v_hi = max(int(rows[0]), 0), min(int(rows[1]), H) - 1
+    y0 = np.maximum(np.ceil(P[:, :, 1].min(axis=1)), v_lo).astype(np.int64)
+    y1 = np.minimum(np.floor(P[:, :, 1].max(axis=1)), v_hi).astype(np.int64)
     bw = np.maximum(x1 - x0 + 1, 0)
     bh = np.maximum(y1 - y0 + 1, 0)
     area2 = ((P[:, 1, 0] - P[:, 0, 0]) * (P[:, 2, 1] - P[:, 0, 1])

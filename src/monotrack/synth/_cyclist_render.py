@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 from dataclasses import replace
 from pathlib import Path
 
@@ -48,6 +49,8 @@ GARMENTS = {
     # denim: mid-dark, faded over large areas plus a weave finer than a pixel at 2.5 m
     "denim": {"albedo_range": (55.0, 115.0), "cells_m": (0.096, 0.048, 0.004, 0.002), "key": 6},
 }
+#: Longest time between two rolling-shutter bands (s): a band is drawn at one time.
+ROLLING_BAND_S = 0.0005
 #: Varying lighting: (name, low, high) of each drawn ramp.
 LIGHTING_RANGES = (("gain", 0.85, 1.15), ("azimuth_deg", -25.0, 25.0),
                    ("elevation_deg", -10.0, 10.0))
@@ -207,6 +210,11 @@ class CyclistSynthesizer(Synthesizer):
             self.scene, cfg.view, cfg.width, cfg.height,
             focal_640=900.0 if cfg.focal_640 is None else cfg.focal_640)
         info["preset"] = cfg.camera_preset
+        if cfg.rolling_shutter_s:
+            info["rolling_shutter"] = {
+                "readout_s": cfg.rolling_shutter_s, "bands": len(self.rolling_bands()) - 1,
+                "row_time": "t + readout ((v + 0.5) / H - 0.5), each band drawn at its middle "
+                            "row's time; truth.csv at t (the middle row)"}
         self.room = None
         if cfg.background == "room":
             # the floor starts 0.3 m in front of the camera (faces behind it are not drawn)
@@ -270,11 +278,16 @@ class CyclistSynthesizer(Synthesizer):
             out += [(mesh, self.cam_T_world) for _, mesh in self.room.meshes]
         return out
 
-    def radiance_at(self, t: float, cam_T_model: np.ndarray, dofs: np.ndarray):
-        """Noise-free float image (H, W) and its rendering (at the render camera)."""
-        r = render(self.subject, self.render_camera, cam_T_model, dofs,
-                   extra_meshes=self.extra_meshes(t, cam_T_model, dofs))
+    def radiance_at(self, t: float, cam_T_model: np.ndarray, dofs: np.ndarray,
+                    rows: tuple[int, int] | None = None):
+        """Noise-free float image (H, W) and its rendering (at the render camera).
+
+        ``rows``: only the image rows ``v0 <= v < v1`` are drawn (the others are background).
+        """
         s = self.config.supersample
+        r = render(self.subject, self.render_camera, cam_T_model, dofs,
+                   extra_meshes=self.extra_meshes(t, cam_T_model, dofs),
+                   rows=None if rows is None else (rows[0] * s, rows[1] * s))
         H, W = self.config.height, self.config.width
         img = np.repeat(np.repeat(self.background, s, 0), s, 1) if s > 1 else \
             self.background.copy()
@@ -314,8 +327,26 @@ class CyclistSynthesizer(Synthesizer):
                  @ np.asarray(LIGHT_CAM, float))
         return light, v["gain"]
 
+    def rolling_bands(self) -> np.ndarray:
+        """Row edges of the rolling shutter's bands, shape (K + 1,): each band is drawn at the
+        time of its middle row, with at most :data:`ROLLING_BAND_S` between bands."""
+        H = self.config.height
+        r = self.config.rolling_shutter_s or 0.0
+        k = int(min(H, max(1, np.ceil(r / ROLLING_BAND_S - 1e-9))))
+        return np.round(np.linspace(0, H, k + 1)).astype(int)
+
     def _radiance_at(self, t: float, cam_T_model: np.ndarray, dofs: np.ndarray) -> np.ndarray:
-        return self.radiance_at(t, cam_T_model, dofs)[0]
+        r = self.config.rolling_shutter_s
+        if not r:
+            return self.radiance_at(t, cam_T_model, dofs)[0]
+        H = self.config.height
+        img = np.empty((H, self.config.width), np.float32)
+        edges = self.rolling_bands()
+        for v0, v1 in itertools.pairwise(edges):
+            tb = t + r * (0.5 * (v0 + v1) / H - 0.5)
+            T, Q = self.truth(np.array([tb]))
+            img[v0:v1] = self.radiance_at(tb, T[0], Q[0], rows=(v0, v1))[0][v0:v1]
+        return img
 
     # ------------------------------------------------------------------ outputs
     def crank(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -45,7 +45,7 @@ _MODEL_DIRS = {"cycling-leg": "leg", "pvc-pipes": "pvc_pipes", "cyclist": "lower
 #: Config fields of the cyclist scene only: left out of meta.json when None (so the other
 #: scenes' meta.json stay byte-identical to those written before the fields existed).
 _CYCLIST_FIELDS = ("clothing", "cadence_range", "subject_variation", "camera_preset",
-                   "focal_640", "background", "lighting")
+                   "focal_640", "background", "lighting", "rolling_shutter_s")
 #: Backgrounds of the cyclist scene: the leg scene's light gradient, or a textured room.
 BACKGROUNDS = ("plain", "room")
 #: Lighting of the cyclist scene: constant, or slow drawn changes (exposure and light direction).
@@ -54,14 +54,14 @@ LIGHTING = ("constant", "varying")
 #: Phone-like camera presets of the cyclist scene (hand-chosen, typical of a phone's main
 #: camera: 26 mm-equivalent lens, 69° horizontal field of view, ``fx = 0.722 · width``;
 #: exposure as a fraction of the frame period with motion blur; noise from the gain a short
-#: exposure needs indoors). No rolling shutter (not built).
+#: exposure needs indoors; a rolling shutter's top-to-bottom readout time).
 CAMERA_PRESETS = {
     "1080p30": {"width": 1920, "height": 1080, "fps": 30.0, "focal_640": 462.0, "blur": True,
-                "shutter": 0.5, "noise_sigma": 2.5},
+                "shutter": 0.5, "noise_sigma": 2.5, "rolling_shutter_s": 0.025},
     "720p60": {"width": 1280, "height": 720, "fps": 60.0, "focal_640": 462.0, "blur": True,
-               "shutter": 0.5, "noise_sigma": 3.0},
+               "shutter": 0.5, "noise_sigma": 3.0, "rolling_shutter_s": 0.012},
     "1080p240": {"width": 1920, "height": 1080, "fps": 240.0, "focal_640": 462.0, "blur": True,
-                 "shutter": 0.9, "noise_sigma": 5.0},
+                 "shutter": 0.9, "noise_sigma": 5.0, "rolling_shutter_s": 0.0035},
 }
 
 
@@ -148,6 +148,10 @@ class SynthConfig:
         Cyclist scene only (None there means ``"constant"``): ``varying`` changes the exposure
         (a gain on the whole image, 0.85-1.15) and turns the light (azimuth ±25°, elevation
         ±10°) along smooth ramps drawn from ``[seed, 9]``.
+    rolling_shutter_s : float or None
+        Cyclist scene only: the rows are read from top to bottom over this many seconds (at
+        most the frame period); row ``v`` is seen at ``t + r ((v + 0.5) / H - 0.5)``, so the
+        middle row at the frame's time (the truth's). None or 0: a global shutter.
     """
 
     scene: str = "cycling-leg"
@@ -178,6 +182,7 @@ class SynthConfig:
     focal_640: float | None = None
     background: str | None = None
     lighting: str | None = None
+    rolling_shutter_s: float | None = None
 
     def validate(self) -> "SynthConfig":
         """Check every field; raises :class:`InputError` naming the field."""
@@ -252,6 +257,8 @@ class SynthConfig:
         if self.lighting is not None and self.lighting not in LIGHTING:
             raise InputError(f"expected one of {list(LIGHTING)}, got {self.lighting!r}", None,
                              "lighting")
+        if self.rolling_shutter_s is not None:
+            number("rolling_shutter_s", 0.0, hi=1.0 / self.fps)
         return self
 
     def meta_dict(self) -> dict:
