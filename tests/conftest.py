@@ -71,6 +71,16 @@ TOL = {
     "synth_mask_iou": 0.97,
     # synth: exact kinematics of the scenes (m, rad)
     "synth_kinematics_abs": 1e-9,
+    # synth cyclist: closed-form solves (Euler, two-axis), placements and pose round trips
+    "synth_exact_abs": 1e-12,
+    # synth cyclist: central differences of the crank angle vs the cadence (relative)
+    "synth_cadence_diff_rel": 1e-6,
+    # synth cyclist: lengths of a model rebuilt and saved as PLY (float32 vertices), metres
+    "synth_lengths_abs": 1e-6,
+    # synth cyclist: float32 images scaled by the exposure gain (relative)
+    "synth_float32_rel": 1e-6,
+    # synth cyclist: a wheel's outer vertices vs its radius (m)
+    "synth_bike_mesh_abs": 1e-3,
     # synth: ZNCC of a surface point's patch across frames after the true motion
     "synth_texture_zncc": 0.9,
     # calibration on synthetic views (tests/test_calibrate.py; measured figures in docs/camera.md)

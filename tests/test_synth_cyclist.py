@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import TOL
 from monotrack.model import load_model
 from monotrack.synth import BicycleGeometry, CadenceProfile, CyclistParams, CyclistScene
 from monotrack.synth._cyclist import _euler3, _two_axis
@@ -16,6 +17,8 @@ from monotrack.transforms import rotation_about_axis
 BODY = Path(__file__).resolve().parents[1] / "data" / "models" / "lower_body"
 LEG = Path(__file__).resolve().parents[1] / "data" / "models" / "leg"
 FPS = 30.0
+KIN = TOL["synth_kinematics_abs"]
+EXACT = TOL["synth_exact_abs"]
 
 
 @pytest.fixture(scope="module")
@@ -47,17 +50,17 @@ def test_pedal_spindles_on_their_crank_circles(scene, sequence):
     phi = scene.crank_angle(t)
     for sfx, y, a in (("_r", -g.pedal_y, phi), ("_l", g.pedal_y, phi + np.pi)):
         P = lms["pedal_spindle" + sfx]
-        np.testing.assert_allclose(P[:, 1], y, atol=1e-9)
-        np.testing.assert_allclose(np.hypot(P[:, 0], P[:, 2]), g.crank_length, atol=1e-9)
+        np.testing.assert_allclose(P[:, 1], y, atol=KIN)
+        np.testing.assert_allclose(np.hypot(P[:, 0], P[:, 2]), g.crank_length, atol=KIN)
         # at the crank's angle from top dead centre, forwards at the top
-        np.testing.assert_allclose(P[:, 0], g.crank_length * np.sin(a), atol=1e-9)
-        np.testing.assert_allclose(P[:, 2], g.crank_length * np.cos(a), atol=1e-9)
+        np.testing.assert_allclose(P[:, 0], g.crank_length * np.sin(a), atol=KIN)
+        np.testing.assert_allclose(P[:, 2], g.crank_length * np.cos(a), atol=KIN)
 
 
 def test_cranks_are_opposed(sequence):
     _, _, _, lms = sequence
     R, L = lms["pedal_spindle_r"], lms["pedal_spindle_l"]
-    np.testing.assert_allclose(L[:, [0, 2]], -R[:, [0, 2]], atol=1e-9)
+    np.testing.assert_allclose(L[:, [0, 2]], -R[:, [0, 2]], atol=KIN)
     assert np.ptp(R[:, 0]) > 0.3  # the cranks do turn
 
 
@@ -65,18 +68,18 @@ def test_pelvis_sways_about_its_rest_point_above_the_saddle(scene, sequence):
     _, T, _, lms = sequence
     p = scene.params
     d = lms["mid_hip"] - scene.mid_hip_world0
-    assert np.all(np.abs(d) <= np.array(p.pelvis_sway) + 1e-12)
+    assert np.all(np.abs(d) <= np.array(p.pelvis_sway) + EXACT)
     assert np.all(np.ptp(d, axis=0) > np.array(p.pelvis_sway))  # it sways on every axis
     saddle = np.array(scene.bike.saddle_top)
     np.testing.assert_allclose(scene.mid_hip_world0 - saddle,
-                               [-p.saddle_offset_x, 0.0, p.saddle_drop], atol=1e-12)
+                               [-p.saddle_offset_x, 0.0, p.saddle_drop], atol=EXACT)
     # orientation: the tilt about Y plus rocking bounded by the amplitudes
     tilt = np.degrees(np.arctan2(T[:, 0, 2], T[:, 2, 2]))
     bound = p.pelvis_pitch_deg + p.pelvis_roll_deg + p.pelvis_yaw_deg
     assert np.all(np.abs(tilt - p.pelvis_tilt_deg) <= bound)
     # the seat line passes through the bottom bracket
     seat = scene.bike.seat_direction
-    np.testing.assert_allclose(np.cross(scene.mid_hip_world0, seat), 0.0, atol=1e-12)
+    np.testing.assert_allclose(np.cross(scene.mid_hip_world0, seat), 0.0, atol=EXACT)
 
 
 def test_ankle_on_its_toe_down_law_and_knee_solves_the_distance(scene, sequence):
@@ -84,7 +87,7 @@ def test_ankle_on_its_toe_down_law_and_knee_solves_the_distance(scene, sequence)
     phi = scene.crank_angle(t)
     for side, sfx in (("right", "_r"), ("left", "_l")):
         np.testing.assert_allclose(lms["ankle_center" + sfx],
-                                   scene.ankle_target_at(phi, side), atol=1e-9)
+                                   scene.ankle_target_at(phi, side), atol=KIN)
     # the saddle rule: knee flexion is the chosen minimum at the most extended point
     kf = q[:, scene.model.dof_index("knee_flexion_r")]
     assert abs(np.degrees(kf.min()) - scene.params.min_knee_flexion_deg) < 0.5
@@ -113,7 +116,7 @@ def test_left_leg_mirrors_the_right_half_a_turn_later(body):
             # the pelvis's X/Z sway and pitch repeat every half turn, so the two legs are
             # mirror images half a turn apart
             np.testing.assert_allclose(q_half[:, names.index(n[:-2] + "_l")],
-                                       q_now[:, names.index(n)], atol=1e-9)
+                                       q_now[:, names.index(n)], atol=KIN)
 
 
 def test_cadence_within_bounds_and_not_periodic():
@@ -125,7 +128,8 @@ def test_cadence_within_bounds_and_not_periodic():
     # the crank angle is the integral of the cadence (central differences)
     phi = prof.crank_angle(t)
     dphi = np.gradient(phi, t)[1:-1]
-    np.testing.assert_allclose(dphi, 2 * np.pi / 60.0 * rpm[1:-1], rtol=1e-6)
+    np.testing.assert_allclose(dphi, 2 * np.pi / 60.0 * rpm[1:-1],
+                               rtol=TOL["synth_cadence_diff_rel"])
     # crank turns do not repeat: their durations spread
     turns = np.interp(2 * np.pi * np.arange(1, int(phi[-1] / (2 * np.pi))), phi, t)
     periods = np.diff(turns)
@@ -141,7 +145,7 @@ def test_constant_cadence_is_linear():
     prof = CadenceProfile((0.0,), (90.0,), phase0_deg=30.0)
     t = np.linspace(-1.0, 5.0, 13)
     np.testing.assert_allclose(prof.crank_angle(t), math.radians(30.0) + 3 * np.pi * t,
-                               atol=1e-12)
+                               atol=EXACT)
 
 
 def test_cadence_is_seeded():
@@ -164,11 +168,11 @@ def test_bike_poses_follow_crank_and_feet(scene, sequence):
     g = scene.bike
     for key, sfx, side in (("pedal_r", "_r", "right"), ("pedal_l", "_l", "left")):
         np.testing.assert_allclose(poses[key][:, :3, 3], lms["pedal_spindle" + sfx][sel],
-                                   atol=1e-9)
+                                   atol=KIN)
         # the crankset frame carries the pedal centre
         crank = poses["crankset"]
         P = np.einsum("nij,j->ni", crank[:, :3, :3], g.pedal_spindle_crankset(side))
-        np.testing.assert_allclose(P, lms["pedal_spindle" + sfx][sel], atol=1e-9)
+        np.testing.assert_allclose(P, lms["pedal_spindle" + sfx][sel], atol=KIN)
     np.testing.assert_allclose(poses["wheel_rear"][:, :3, 3], g.rear_axle[None].repeat(9, 0))
     np.testing.assert_array_equal(poses["frame"], np.tile(np.eye(4), (9, 1, 1)))
 
@@ -187,7 +191,8 @@ def test_bicycle_geometry_is_consistent():
         for _, mesh in group:
             assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
     V = np.asarray(meshes["wheel_rear"][0][1].vertices)
-    assert np.hypot(V[:, 0], V[:, 2]).max() == pytest.approx(g.wheel_radius, abs=1e-3)
+    assert np.hypot(V[:, 0], V[:, 2]).max() == pytest.approx(g.wheel_radius,
+                                                             abs=TOL["synth_bike_mesh_abs"])
 
 
 def test_euler_and_two_axis_solves_are_exact():
@@ -198,13 +203,13 @@ def test_euler_and_two_axis_solves_are_exact():
             th = rng.uniform(-1.2, 1.2, 3)
             R = (rotation_about_axis(axes[0], th[0]) @ rotation_about_axis(axes[1], th[1])
                  @ rotation_about_axis(axes[2], th[2]))
-            np.testing.assert_allclose(_euler3(axes, R), th, atol=1e-12)
+            np.testing.assert_allclose(_euler3(axes, R), th, atol=EXACT)
             s = rng.normal(size=3)
             s /= np.linalg.norm(s)
             v = rotation_about_axis(axes[0], th[0]) @ rotation_about_axis(axes[1], th[1]) @ s
             t1, t2 = _two_axis(axes[0], axes[1], s, v)
             got = rotation_about_axis(axes[0], t1) @ rotation_about_axis(axes[1], t2) @ s
-            np.testing.assert_allclose(got, v, atol=1e-12)
+            np.testing.assert_allclose(got, v, atol=EXACT)
 
 
 def test_rejects_a_model_without_the_lower_body():
@@ -281,14 +286,14 @@ def test_cyclist_truth_round_trips(cyclist_seq):
     for k, r in enumerate(rows[1:]):
         vals = [float(x) for x in r[2:]]
         P = pose3_from_rvec_tvec(vals[:3], vals[3:6]).matrix()
-        np.testing.assert_allclose(P, T[k], atol=1e-12)
+        np.testing.assert_allclose(P, T[k], atol=EXACT)
         np.testing.assert_array_equal(np.array(vals[6:]), Q[k])
         # the written files alone put both pedal spindles on their crank circles
         for sfx in ("_r", "_l"):
             lm = model.landmarks["pedal_spindle" + sfx]
             p = world_T_cam[:3, :3] @ model.transform_points(lm.part, lm.point[None], P,
                                                              vals[6:])[0] + world_T_cam[:3, 3]
-            assert np.hypot(p[0], p[2]) == pytest.approx(L, abs=1e-9)
+            assert np.hypot(p[0], p[2]) == pytest.approx(L, abs=KIN)
 
 
 def test_meta_records_bike_and_cadence(cyclist_seq):
@@ -428,9 +433,9 @@ def test_subject_differs_from_the_tracking_model_by_the_drawn_amount(body):
     got = body_lengths(synth.subject)
     model = body_lengths(body)
     for k in ("thigh", "shank", "foot"):
-        assert got[k + "_r"] == pytest.approx(model[k + "_r"] * f[k], abs=1e-6)
+        assert got[k + "_r"] == pytest.approx(model[k + "_r"] * f[k], abs=TOL["synth_lengths_abs"])
     assert got["pelvis_width"] == pytest.approx(model["pelvis_width"] * f["pelvis_width"],
-                                                abs=1e-6)
+                                                abs=TOL["synth_lengths_abs"])
     # the truth puts the subject's feet on the pedals, not the tracking model's
     T, Q = synth.truth(np.array([0.0, 0.05]))
     world_T_cam = np.linalg.inv(synth.cam_T_world)
@@ -441,7 +446,7 @@ def test_subject_differs_from_the_tracking_model_by_the_drawn_amount(body):
             p = world_T_cam[:3, :3] @ m.transform_points(lm.part, lm.point[None], T[k],
                                                          Q[k])[0] + world_T_cam[:3, 3]
             off = abs(np.hypot(p[0], p[2]) - L) + abs(p[1] + synth.scene.bike.pedal_y)
-            assert (off < 1e-9) == on_circle
+            assert (off < KIN) == on_circle
     same = make_synthesizer(SynthConfig(scene="cyclist", frames=3, fps=60.0, seed=2,
                                         width=SIZE[0], height=SIZE[1]))
     assert same.subject is same.model and same.scene_meta()["subject"]["variation"] == 0.0
@@ -506,8 +511,8 @@ def test_room_background_is_behind_the_body_and_textured():
     assert rows_floor.min() > rows_wall.min()  # the floor below the horizon
     # the floor's points lie on the ground plane, the wall's on its plane (world frame)
     pts = room.points_model
-    np.testing.assert_allclose(pts[floor][:, 2], -synth.scene.bike.bb_height, atol=1e-9)
-    np.testing.assert_allclose(pts[wall][:, 1], synth.room.geometry.wall_y, atol=1e-9)
+    np.testing.assert_allclose(pts[floor][:, 2], -synth.scene.bike.bb_height, atol=KIN)
+    np.testing.assert_allclose(pts[wall][:, 1], synth.room.geometry.wall_y, atol=KIN)
     # textured: planks with seams on the floor, a poster on the wall
     floor_albedo = synth.room.albedo("floor", pts[floor])
     wall_albedo = synth.room.albedo("wall", pts[wall])
@@ -552,7 +557,7 @@ def test_varying_lighting_changes_exposure_and_light_smoothly():
     lights = np.array([var.light_at(x)[0] for x in t])
     assert gains.min() >= 0.85 and gains.max() <= 1.15 and np.ptp(gains) > 0.05
     np.testing.assert_allclose(np.linalg.norm(lights, axis=1),
-                               np.linalg.norm(const.light_at(0.0)[0]), rtol=1e-12)
+                               np.linalg.norm(const.light_at(0.0)[0]), rtol=EXACT)
     turn = np.degrees(np.arccos(np.clip(lights @ lights[0] / np.sum(lights[0] ** 2), -1, 1)))
     assert turn.max() > 3.0 and np.abs(np.diff(gains)).max() < 0.01  # smooth over 10 ms
     # the gain is the exposure: the background scales with it, the constant scene does not
@@ -561,7 +566,7 @@ def test_varying_lighting_changes_exposure_and_light_smoothly():
     a = var.radiance_at(t[k], T[0], Q[0])[0]
     b = const.radiance_at(t[k], T[0], Q[0])[0]
     empty = ~const.radiance_at(t[k], T[0], Q[0])[1].mask
-    np.testing.assert_allclose(a[empty], gains[k] * b[empty], rtol=1e-6)
+    np.testing.assert_allclose(a[empty], gains[k] * b[empty], rtol=TOL["synth_float32_rel"])
     assert const.light_at(3.0)[1] == 1.0
 
 
