@@ -594,3 +594,11 @@ def test_rolling_shutter_draws_each_band_at_its_rows_time():
                                   gs._radiance_at(t, T[0], Q[0]))
     with pytest.raises(ValueError, match="rolling_shutter_s"):
         SynthConfig(**kw, rolling_shutter_s=0.02).validate()  # longer than a frame
+
+
+def test_synthesizer_of_the_cyclist_scene_is_the_cyclists():
+    from monotrack.synth import CyclistSynthesizer, SynthConfig, Synthesizer
+
+    cfg = SynthConfig(scene="cyclist", frames=1, width=64, height=48)
+    assert type(Synthesizer(cfg)) is CyclistSynthesizer
+    assert type(Synthesizer(SynthConfig(frames=1, width=64, height=48))) is Synthesizer

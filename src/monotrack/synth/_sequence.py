@@ -298,6 +298,13 @@ class Synthesizer:
     model, scene (PedalScene), camera (Camera), cam_T_world (4, 4), camera_info (dict)
     """
 
+    def __new__(cls, config: SynthConfig, model: ArticulatedModel | None = None):
+        # Synthesizer(config) of the cyclist scene is a CyclistSynthesizer
+        if cls is Synthesizer and getattr(config, "scene", None) == "cyclist":
+            from monotrack.synth._cyclist_render import CyclistSynthesizer
+            return super().__new__(CyclistSynthesizer)
+        return super().__new__(cls)
+
     def __init__(self, config: SynthConfig, model: ArticulatedModel | None = None):
         config = self._resolve(config.validate())
         self.config = config
@@ -563,10 +570,7 @@ def _worker_frame_local(synth, job) -> np.ndarray:
 def make_synthesizer(config: SynthConfig,
                      model: ArticulatedModel | None = None) -> Synthesizer:
     """The :class:`Synthesizer` of the configuration's scene (the cyclist's is
-    :class:`~monotrack.synth.CyclistSynthesizer`)."""
-    if config.scene == "cyclist":
-        from monotrack.synth._cyclist_render import CyclistSynthesizer
-        return CyclistSynthesizer(config, model)
+    :class:`~monotrack.synth.CyclistSynthesizer`; ``Synthesizer(config)`` does the same)."""
     return Synthesizer(config, model)
 
 
