@@ -30,10 +30,53 @@ from monotrack.synth._scenes import SCENES, PedalScene, cycling_camera, make_sce
 from monotrack.synth._texture import SolidTexture
 from monotrack.transforms import rvec_tvec_from_pose3
 
-__all__ = ["SynthConfig", "Synthesizer", "default_model_path", "write_sequence", "OUTPUTS"]
+__all__ = ["SynthConfig", "Synthesizer", "default_model_path", "write_sequence", "OUTPUTS",
+           "SYNTH_SCENES", "CLOTHING", "CAMERA_PRESETS", "BACKGROUNDS", "camera_preset_fields",
+           "make_synthesizer"]
 
 OUTPUTS = ("mp4", "png", "ffv1")
-_MODEL_DIRS = {"cycling-leg": "leg", "pvc-pipes": "pvc_pipes"}
+#: Every scene of ``monotrack synth``: the two-link ones (:data:`SCENES`) and ``cyclist``.
+SYNTH_SCENES = (*SCENES, "cyclist")
+#: Clothing presets of the cyclist scene.
+CLOTHING = ("tights", "shorts", "jeans")
+#: The cyclist scene's default cadence range (rpm).
+CYCLIST_CADENCE_RANGE = (50.0, 110.0)
+_MODEL_DIRS = {"cycling-leg": "leg", "pvc-pipes": "pvc_pipes", "cyclist": "lower_body"}
+#: Config fields of the cyclist scene only: left out of meta.json when None (so the other
+#: scenes' meta.json stay byte-identical to those written before the fields existed).
+_CYCLIST_FIELDS = ("clothing", "cadence_range", "subject_variation", "camera_preset",
+                   "focal_640", "background", "lighting", "rolling_shutter_s")
+#: Backgrounds of the cyclist scene: the leg scene's light gradient, or a textured room.
+BACKGROUNDS = ("plain", "room")
+#: Lighting of the cyclist scene: constant, or slow drawn changes (exposure and light direction).
+LIGHTING = ("constant", "varying")
+
+#: Phone-like camera presets of the cyclist scene (hand-chosen, typical of a phone's main
+#: camera: 26 mm-equivalent lens, 69° horizontal field of view, ``fx = 0.722 · width``;
+#: exposure as a fraction of the frame period with motion blur; noise from the gain a short
+#: exposure needs indoors; a rolling shutter's top-to-bottom readout time).
+CAMERA_PRESETS = {
+    "1080p30": {"width": 1920, "height": 1080, "fps": 30.0, "focal_640": 462.0, "blur": True,
+                "shutter": 0.5, "noise_sigma": 2.5, "rolling_shutter_s": 0.025},
+    "720p60": {"width": 1280, "height": 720, "fps": 60.0, "focal_640": 462.0, "blur": True,
+               "shutter": 0.5, "noise_sigma": 3.0, "rolling_shutter_s": 0.012},
+    "1080p240": {"width": 1920, "height": 1080, "fps": 240.0, "focal_640": 462.0, "blur": True,
+                 "shutter": 0.9, "noise_sigma": 5.0, "rolling_shutter_s": 0.0035},
+}
+
+
+def camera_preset_fields(name: str) -> dict:
+    """The :class:`SynthConfig` fields a camera preset sets (``camera_preset`` included).
+
+    Raises
+    ------
+    InputError
+        An unknown preset name.
+    """
+    if name not in CAMERA_PRESETS:
+        raise InputError(f"expected one of {list(CAMERA_PRESETS)}, got {name!r}", None,
+                         "camera_preset")
+    return {"camera_preset": name, **CAMERA_PRESETS[name]}
 LIGHT_CAM = (-0.3, -0.5, -1.0)  # towards the light, camera frame: above-left of the camera
 AMBIENT = 0.45
 
@@ -44,7 +87,7 @@ class SynthConfig:
 
     Attributes
     ----------
-    scene : {"cycling-leg", "pvc-pipes"}
+    scene : {"cycling-leg", "pvc-pipes", "cyclist"}
     frames : int
     fps : float
     seed : int
@@ -52,6 +95,7 @@ class SynthConfig:
     width, height : int
         Pixels.
     cadence_rpm : float
+        The two-link scenes' constant cadence (the cyclist's is ``cadence_range``).
     view : {"side", "oblique"}
     noise_sigma : float
         Standard deviation of the additive Gaussian sensor noise, grey levels.
@@ -81,6 +125,33 @@ class SynthConfig:
     occluder_frames : int
     occluder_width_px : float
         Width of the bar, pixels.
+    clothing : {"tights", "shorts", "jeans"} or None
+        Cyclist scene only (None there means ``"tights"``): the look of the body.
+    cadence_range : tuple of float or None
+        Cyclist scene only (None there means (50, 110)): the cadence's knots are drawn
+        uniformly in this range (rpm), from ``seed``.
+    subject_variation : float or None
+        Cyclist scene only: the drawn subject differs from the tracking model — each segment
+        length (thigh, shank, foot, pelvis width and height) and the body mass times
+        ``1 + v · U(-1, 1)`` (from ``[seed, 7]``); the frames show that subject, ``model/`` is
+        the tracking model. None: the subject is the model.
+    camera_preset : str or None
+        Cyclist scene only: the name of the :data:`CAMERA_PRESETS` entry the size, fps, focal
+        length, blur, shutter and noise were taken from (:func:`camera_preset_fields`;
+        recorded, not applied here).
+    focal_640 : float or None
+        Cyclist scene only: ``fx = fy = focal_640 · width / 640`` (None: 900, the leg scene's).
+    background : {"plain", "room"} or None
+        Cyclist scene only (None there means ``"plain"``): the leg scene's light gradient, or a
+        textured room (wooden floor, painted wall with a door and a poster).
+    lighting : {"constant", "varying"} or None
+        Cyclist scene only (None there means ``"constant"``): ``varying`` changes the exposure
+        (a gain on the whole image, 0.85-1.15) and turns the light (azimuth ±25°, elevation
+        ±10°) along smooth ramps drawn from ``[seed, 9]``.
+    rolling_shutter_s : float or None
+        Cyclist scene only: the rows are read from top to bottom over this many seconds (at
+        most the frame period); row ``v`` is seen at ``t + r ((v + 0.5) / H - 0.5)``, so the
+        middle row at the frame's time (the truth's). None or 0: a global shutter.
     """
 
     scene: str = "cycling-leg"
@@ -104,6 +175,14 @@ class SynthConfig:
     occluder_start: int | None = None
     occluder_frames: int = 15
     occluder_width_px: float = 40.0
+    clothing: str | None = None
+    cadence_range: tuple[float, float] | None = None
+    subject_variation: float | None = None
+    camera_preset: str | None = None
+    focal_640: float | None = None
+    background: str | None = None
+    lighting: str | None = None
+    rolling_shutter_s: float | None = None
 
     def validate(self) -> "SynthConfig":
         """Check every field; raises :class:`InputError` naming the field."""
@@ -122,8 +201,9 @@ class SynthConfig:
             if hi is not None and v > hi:
                 raise InputError(f"expected a number <= {hi}, got {v!r}", None, name)
 
-        if self.scene not in SCENES:
-            raise InputError(f"expected one of {list(SCENES)}, got {self.scene!r}", None, "scene")
+        if self.scene not in SYNTH_SCENES:
+            raise InputError(f"expected one of {list(SYNTH_SCENES)}, got {self.scene!r}", None,
+                             "scene")
         if self.view not in ("side", "oblique"):
             raise InputError(f"expected 'side' or 'oblique', got {self.view!r}", None, "view")
         if self.output not in OUTPUTS:
@@ -149,6 +229,36 @@ class SynthConfig:
                                  "occluder_start")
             positive_int("occluder_frames")
             number("occluder_width_px", 0.0, lo_open=True)
+        for name in _CYCLIST_FIELDS:
+            if getattr(self, name) is not None and self.scene != "cyclist":
+                raise InputError(f"only the cyclist scene has {name!r}, not {self.scene!r}",
+                                 None, name)
+        if self.clothing is not None and self.clothing not in CLOTHING:
+            raise InputError(f"expected one of {list(CLOTHING)}, got {self.clothing!r}", None,
+                             "clothing")
+        if self.cadence_range is not None:
+            r = self.cadence_range
+            ok = (isinstance(r, (tuple, list)) and len(r) == 2
+                  and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                          and np.isfinite(v) for v in r))
+            if not ok or not (0 < r[0] <= r[1] <= 300):
+                raise InputError(f"expected (low, high) rpm with 0 < low <= high <= 300, got "
+                                 f"{r!r}", None, "cadence_range")
+        if self.subject_variation is not None:
+            number("subject_variation", 0.0, hi=0.3)
+        if self.camera_preset is not None and self.camera_preset not in CAMERA_PRESETS:
+            raise InputError(f"expected one of {list(CAMERA_PRESETS)}, got "
+                             f"{self.camera_preset!r}", None, "camera_preset")
+        if self.focal_640 is not None:
+            number("focal_640", 0.0, lo_open=True)
+        if self.background is not None and self.background not in BACKGROUNDS:
+            raise InputError(f"expected one of {list(BACKGROUNDS)}, got {self.background!r}",
+                             None, "background")
+        if self.lighting is not None and self.lighting not in LIGHTING:
+            raise InputError(f"expected one of {list(LIGHTING)}, got {self.lighting!r}", None,
+                             "lighting")
+        if self.rolling_shutter_s is not None:
+            number("rolling_shutter_s", 0.0, hi=1.0 / self.fps)
         return self
 
     def meta_dict(self) -> dict:
@@ -157,6 +267,11 @@ class SynthConfig:
         if self.occluder_start is None:
             for name in ("occluder_start", "occluder_frames", "occluder_width_px"):
                 del d[name]
+        for name in _CYCLIST_FIELDS:
+            if d[name] is None:
+                del d[name]
+            elif name == "cadence_range":
+                d[name] = [float(v) for v in d[name]]
         return d
 
 
@@ -183,8 +298,16 @@ class Synthesizer:
     model, scene (PedalScene), camera (Camera), cam_T_world (4, 4), camera_info (dict)
     """
 
+    def __new__(cls, config: SynthConfig, model: ArticulatedModel | None = None):
+        # Synthesizer(config) of the cyclist scene is a CyclistSynthesizer
+        if cls is Synthesizer and getattr(config, "scene", None) == "cyclist":
+            from monotrack.synth._cyclist_render import CyclistSynthesizer
+            return super().__new__(CyclistSynthesizer)
+        return super().__new__(cls)
+
     def __init__(self, config: SynthConfig, model: ArticulatedModel | None = None):
-        self.config = config.validate()
+        config = self._resolve(config.validate())
+        self.config = config
         if model is None:
             path = Path(config.model_path) if config.model_path else default_model_path(
                 config.scene)
@@ -196,26 +319,73 @@ class Synthesizer:
             self.model_path = None
         self.model = model
         try:
-            self.scene: PedalScene = make_scene(config.scene, model, config.cadence_rpm)
+            self.scene = self._make_scene()
         except ValueError as exc:
             raise InputError(f"the model does not fit scene {config.scene!r}: {exc}",
                              self.model_path, None) from None
-        self.camera, self.cam_T_world, self.camera_info = cycling_camera(
-            self.scene, config.view, config.width, config.height)
+        self.camera, self.cam_T_world, self.camera_info = self._make_camera()
         s = config.supersample
         c = self.camera
         self.render_camera = c if s == 1 else Camera(
             c.width * s, c.height * s, c.fx * s, c.fy * s, (c.cx + 0.5) * s - 0.5,
             (c.cy + 0.5) * s - 0.5, c.dist)
-        self.textures = []
-        for i, name in enumerate(model.part_names):
-            V = np.asarray(model.parts[name].mesh.vertices, dtype=float)
-            self.textures.append(SolidTexture([config.seed, 0, i]).bake(V.min(0) - 1e-3,
-                                                                        V.max(0) + 1e-3))
+        self.textures = self._make_textures()
         rows = np.arange(config.height, dtype=float)[:, None]
         self.background = np.broadcast_to(240.0 - 10.0 * rows / config.height,
                                           (config.height, config.width)).astype(np.float32)
         self.occluder = self._occluder_path() if config.occluder_start is not None else None
+
+    # ------------------------------------------------------------------ scene hooks
+    @staticmethod
+    def _resolve(config: SynthConfig) -> SynthConfig:
+        """The config with the scene's defaults filled in (none for the two-link scenes)."""
+        return config
+
+    def _make_scene(self) -> PedalScene:
+        return make_scene(self.config.scene, self.model, self.config.cadence_rpm)
+
+    def _make_camera(self) -> tuple[Camera, np.ndarray, dict]:
+        cfg = self.config
+        return cycling_camera(self.scene, cfg.view, cfg.width, cfg.height)
+
+    def _make_textures(self) -> list[SolidTexture]:
+        """One solid texture per part, seeded ``[seed, 0, part index]``."""
+        textures = []
+        for i, name in enumerate(self.model.part_names):
+            V = np.asarray(self.model.parts[name].mesh.vertices, dtype=float)
+            textures.append(SolidTexture([self.config.seed, 0, i]).bake(V.min(0) - 1e-3,
+                                                                        V.max(0) + 1e-3))
+        return textures
+
+    def scene_meta(self) -> dict:
+        """meta.json's ``scene``."""
+        sc = self.scene
+        names = self.model.dof_names
+        return {"params": sc.params.to_dict(), "pivot_landmark": sc.pivot_name,
+                "end_landmark": sc.end_name, "bend_dof": names[sc.bend],
+                "pivot_world_rest": sc.pivot_world0.tolist(),
+                "world_frame": "origin at the pedal-circle centre, X forward, Y left "
+                               "(crank axis), Z up; pedal(phi) = r (sin phi, 0, cos phi)"}
+
+    def image_meta(self) -> dict:
+        """meta.json's ``image``."""
+        cfg = self.config
+        return {"background": "240 (top) to 230 (bottom) grey levels",
+                "texture": {"kind": "value-noise octaves of rest model coordinates",
+                            "cells_m": list(self.textures[0].cells),
+                            "weights": list(self.textures[0].weights),
+                            "albedo_range": [self.textures[0].low, self.textures[0].high],
+                            "seeds": [[cfg.seed, 0, i] for i in range(len(self.textures))]},
+                "shading": {"model": "Lambertian, smooth normals", "light_cam": list(LIGHT_CAM),
+                            "ambient": AMBIENT},
+                "noise": {"kind": "additive Gaussian", "sigma": cfg.noise_sigma,
+                          "seed": "[seed, 1, frame]"}}
+
+    def write_extra_outputs(self, out: Path, times: np.ndarray) -> None:
+        """Scene-specific files beside truth.csv (none for the two-link scenes)."""
+
+    def _radiance_at(self, t: float, cam_T_model: np.ndarray, dofs: np.ndarray) -> np.ndarray:
+        return self.radiance(cam_T_model, dofs)
 
     # ------------------------------------------------------------------ occluder
     def _occluder_path(self) -> dict:
@@ -301,12 +471,12 @@ class Synthesizer:
             n = cfg.blur_samples
             times = t + cfg.shutter / cfg.fps * ((np.arange(n) + 0.5) / n - 0.5)
             T, Q = self.truth(times)
-            img = sum(self.radiance(T[j], Q[j]) for j in range(n)) / n
+            img = sum(self._radiance_at(times[j], T[j], Q[j]) for j in range(n)) / n
         else:
             if cam_T_model is None:
                 T, Q = self.truth(np.array([t]))
                 cam_T_model, dofs = T[0], Q[0]
-            img = self.radiance(cam_T_model, dofs)
+            img = self._radiance_at(t, cam_T_model, dofs)
         if self.occluder is not None:
             img = self._draw_occluder(k, img)
         if cfg.noise_sigma > 0:
@@ -397,6 +567,13 @@ def _worker_frame_local(synth, job) -> np.ndarray:
     return synth.frame(k, T, q)
 
 
+def make_synthesizer(config: SynthConfig,
+                     model: ArticulatedModel | None = None) -> Synthesizer:
+    """The :class:`Synthesizer` of the configuration's scene (the cyclist's is
+    :class:`~monotrack.synth.CyclistSynthesizer`; ``Synthesizer(config)`` does the same)."""
+    return Synthesizer(config, model)
+
+
 def write_sequence(config: SynthConfig, out_dir: str | Path, overwrite: bool = False,
                    progress: bool = False, model: ArticulatedModel | None = None,
                    workers: int | None = None) -> dict:
@@ -427,7 +604,7 @@ def write_sequence(config: SynthConfig, out_dir: str | Path, overwrite: bool = F
     """
     from monotrack.io._outputs import LOCK_NAME
 
-    synth = Synthesizer(config, model)
+    synth = make_synthesizer(config, model)
     cfg = synth.config
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
@@ -439,7 +616,7 @@ def write_sequence(config: SynthConfig, out_dir: str | Path, overwrite: bool = F
             if (out / name).is_dir():
                 shutil.rmtree(out / name)
         for name in ("video.mp4", "video.avi", "camera.json", "truth.csv", "init.json",
-                     "meta.json"):
+                     "meta.json", "crank.csv"):
             (out / name).unlink(missing_ok=True)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -467,6 +644,7 @@ def write_sequence(config: SynthConfig, out_dir: str | Path, overwrite: bool = F
         w.writerow([k, _fmt(times[k]), *map(_fmt, _pose_fields(cam_T_models[k])),
                     *map(_fmt, dofs[k])])
     (out / "truth.csv").write_text(buf.getvalue())
+    synth.write_extra_outputs(out, times)
 
     T0, q0 = synth.init_pose(cam_T_models[0], dofs[0])
     f0 = _pose_fields(T0)
@@ -493,7 +671,6 @@ def write_sequence(config: SynthConfig, out_dir: str | Path, overwrite: bool = F
         sink.close()
 
     from monotrack import __version__
-    sc = synth.scene
     meta = {
         "format": "monotrack-synth/1",
         "config": cfg.meta_dict(),
@@ -504,24 +681,11 @@ def write_sequence(config: SynthConfig, out_dir: str | Path, overwrite: bool = F
         "model": {"name": synth.model.name, "source": None if synth.model_path is None
                   else str(synth.model_path), "parts": synth.model.part_names,
                   "dofs": names},
-        "scene": {"params": sc.params.to_dict(), "pivot_landmark": sc.pivot_name,
-                  "end_landmark": sc.end_name, "bend_dof": names[sc.bend],
-                  "pivot_world_rest": sc.pivot_world0.tolist(),
-                  "world_frame": "origin at the pedal-circle centre, X forward, Y left "
-                                 "(crank axis), Z up; pedal(phi) = r (sin phi, 0, cos phi)"},
+        "scene": synth.scene_meta(),
         "camera": {**synth.camera_info, "cam_T_world": synth.cam_T_world.tolist()},
         # gravity (world -Z) in camera coordinates, read by `monotrack energy`
         "gravity_cam": (synth.cam_T_world[:3, :3] @ np.array([0.0, 0.0, -1.0])).tolist(),
-        "image": {"background": "240 (top) to 230 (bottom) grey levels",
-                  "texture": {"kind": "value-noise octaves of rest model coordinates",
-                              "cells_m": list(synth.textures[0].cells),
-                              "weights": list(synth.textures[0].weights),
-                              "albedo_range": [synth.textures[0].low, synth.textures[0].high],
-                              "seeds": [[cfg.seed, 0, i] for i in range(len(synth.textures))]},
-                  "shading": {"model": "Lambertian, smooth normals", "light_cam": list(LIGHT_CAM),
-                              "ambient": AMBIENT},
-                  "noise": {"kind": "additive Gaussian", "sigma": cfg.noise_sigma,
-                            "seed": "[seed, 1, frame]"}},
+        "image": synth.image_meta(),
         **({} if synth.occluder is None else {"occluder": {
             "shape": "vertical bar, full image height, textured grey (85-135, 4 px cells)",
             "frames": [synth.occluder["first_frame"],
