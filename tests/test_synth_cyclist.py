@@ -454,6 +454,21 @@ def test_subject_differs_from_the_tracking_model_by_the_drawn_amount(body):
         SynthConfig(scene="cyclist", subject_variation=0.5).validate()
     with pytest.raises(ValueError, match="subject_variation"):
         SynthConfig(scene="cycling-leg", subject_variation=0.05).validate()
+    # a subject 6 % bigger in every length (the README's scale row), mass as a volume
+    big = make_synthesizer(SynthConfig(scene="cyclist", frames=3, fps=60.0, seed=2,
+                                       width=SIZE[0], height=SIZE[1], subject_scale=1.06))
+    info = big.scene_meta()["subject"]
+    assert set(info["length_factors"].values()) == {1.06} and info["scale"] == 1.06
+    assert info["mass_factor"] == pytest.approx(1.06 ** 3)
+    got = body_lengths(big.subject)
+    for k in ("thigh", "shank", "foot"):
+        assert got[k + "_r"] == pytest.approx(model[k + "_r"] * 1.06,
+                                              abs=TOL["synth_lengths_abs"])
+    for bad in ({"subject_scale": 1.5}, {"subject_scale": 1.06, "subject_variation": 0.06}):
+        with pytest.raises(ValueError, match="subject_scale"):
+            SynthConfig(scene="cyclist", **bad).validate()
+    with pytest.raises(ValueError, match="subject_scale"):
+        SynthConfig(scene="cycling-leg", subject_scale=1.06).validate()
 
 
 def test_camera_preset_fills_the_options_not_given(tmp_path):

@@ -73,6 +73,9 @@ def register(sub) -> None:
                    help="cyclist: draw a subject whose segment lengths and mass differ from "
                         "the tracking model's by up to this fraction (e.g. 0.06; recorded in "
                         "meta.json)")
+    p.add_argument("--subject-scale", type=float, default=None, metavar="S",
+                   help="cyclist: draw a subject whose segment lengths are the tracking "
+                        "model's times S (0.7-1.3; e.g. 1.06), its mass times S^3")
     p.add_argument("--view", choices=("side", "oblique"), default="side")
     p.add_argument("--noise", type=float, default=None, metavar="SIGMA",
                    help="Gaussian sensor noise, grey levels (default 2)")
@@ -140,7 +143,8 @@ def _run(args) -> int:
                       occluder_width_px=args.occluder_width, clothing=args.clothing,
                       cadence_range=None if args.cadence_range is None
                       else _rpm_range(args.cadence_range),
-                      subject_variation=args.subject_variation, background=args.background,
+                      subject_variation=args.subject_variation,
+                      subject_scale=args.subject_scale, background=args.background,
                       lighting=args.lighting)
     try:
         cfg.validate()

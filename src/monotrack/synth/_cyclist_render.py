@@ -160,16 +160,21 @@ class CyclistSynthesizer(Synthesizer):
         cfg = self.config
         self.subject_info = None
         self.subject = self.model
-        if not cfg.subject_variation:
+        if not cfg.subject_variation and cfg.subject_scale in (None, 1.0):
             return
         lengths = body_lengths(self.model)
         fraction = (DELEVA_MALE_MASS_FRACTIONS["pelvis"] + 2 * sum(
             DELEVA_MALE_MASS_FRACTIONS[k] for k in ("thigh", "shank", "foot")))
         mass = sum(body_segment_masses(self.model).values()) / fraction
-        rng = np.random.default_rng([cfg.seed, 7])
-        v = float(cfg.subject_variation)
-        factors = {k: float(1.0 + v * rng.uniform(-1.0, 1.0)) for k in SUBJECT_LENGTHS}
-        f_mass = float(1.0 + v * rng.uniform(-1.0, 1.0))
+        if cfg.subject_scale not in (None, 1.0):  # every length alike, the mass as a volume
+            v = None
+            factors = {k: float(cfg.subject_scale) for k in SUBJECT_LENGTHS}
+            f_mass = float(cfg.subject_scale) ** 3
+        else:
+            rng = np.random.default_rng([cfg.seed, 7])
+            v = float(cfg.subject_variation)
+            factors = {k: float(1.0 + v * rng.uniform(-1.0, 1.0)) for k in SUBJECT_LENGTHS}
+            f_mass = float(1.0 + v * rng.uniform(-1.0, 1.0))
         model_lengths = {k: lengths[k + "_r"] if k + "_r" in lengths else lengths[k]
                          for k in SUBJECT_LENGTHS}
         subject_lengths = {k: model_lengths[k] * factors[k] for k in SUBJECT_LENGTHS}
@@ -180,7 +185,8 @@ class CyclistSynthesizer(Synthesizer):
             raise InputError(f"cannot build the drawn subject: {exc.reason}", None,
                              "subject_variation") from None
         self.subject_info = {
-            "variation": v, "seed": "[seed, 7]", "length_factors": factors,
+            "variation": v, "scale": cfg.subject_scale,
+            "seed": "[seed, 7]" if v is not None else None, "length_factors": factors,
             "mass_factor": f_mass, "model_lengths_m": model_lengths,
             "subject_lengths_m": subject_lengths, "model_mass_kg": mass,
             "subject_mass_kg": mass * f_mass,

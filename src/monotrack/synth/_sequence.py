@@ -44,7 +44,8 @@ CYCLIST_CADENCE_RANGE = (50.0, 110.0)
 _MODEL_DIRS = {"cycling-leg": "leg", "pvc-pipes": "pvc_pipes", "cyclist": "lower_body"}
 #: Config fields of the cyclist scene only: left out of meta.json when None (so the other
 #: scenes' meta.json stay byte-identical to those written before the fields existed).
-_CYCLIST_FIELDS = ("clothing", "cadence_range", "subject_variation", "camera_preset",
+_CYCLIST_FIELDS = ("clothing", "cadence_range", "subject_variation", "subject_scale",
+                   "camera_preset",
                    "focal_640", "background", "lighting", "rolling_shutter_s")
 #: Backgrounds of the cyclist scene: the leg scene's light gradient, or a textured room.
 BACKGROUNDS = ("plain", "room")
@@ -135,6 +136,9 @@ class SynthConfig:
         length (thigh, shank, foot, pelvis width and height) and the body mass times
         ``1 + v · U(-1, 1)`` (from ``[seed, 7]``); the frames show that subject, ``model/`` is
         the tracking model. None: the subject is the model.
+    subject_scale : float or None
+        Cyclist scene only, instead of ``subject_variation``: every one of those lengths
+        times this factor (0.7–1.3), the mass times its cube (a subject 6 % bigger: 1.06).
     camera_preset : str or None
         Cyclist scene only: the name of the :data:`CAMERA_PRESETS` entry the size, fps, focal
         length, blur, shutter and noise were taken from (:func:`camera_preset_fields`;
@@ -178,6 +182,7 @@ class SynthConfig:
     clothing: str | None = None
     cadence_range: tuple[float, float] | None = None
     subject_variation: float | None = None
+    subject_scale: float | None = None
     camera_preset: str | None = None
     focal_640: float | None = None
     background: str | None = None
@@ -246,6 +251,11 @@ class SynthConfig:
                                  f"{r!r}", None, "cadence_range")
         if self.subject_variation is not None:
             number("subject_variation", 0.0, hi=0.3)
+        if self.subject_scale is not None:
+            number("subject_scale", 0.7, hi=1.3)
+            if self.subject_variation:
+                raise InputError("give subject_variation or subject_scale, not both", None,
+                                 "subject_scale")
         if self.camera_preset is not None and self.camera_preset not in CAMERA_PRESETS:
             raise InputError(f"expected one of {list(CAMERA_PRESETS)}, got "
                              f"{self.camera_preset!r}", None, "camera_preset")
