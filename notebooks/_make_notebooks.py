@@ -138,6 +138,46 @@ print(f"one leg, {meta['config']['cadence_rpm']:.0f} rpm: internal power (Konig,
       f" W_wb power tracked {wb_est:.1f} W")
 print("Hansen et al. 2004, whole body, 61 rpm: Winter model ~8 W, CoM model ~14 W")
 '''),
+    ("md", "## The whole cyclist: both legs, feet included\n\n"
+           "The `cyclist` scene (`monotrack synth --scene cyclist`): a lower body (pelvis, two legs "
+           "with feet) on a bicycle, at a cadence that ramps between 50 and 110 rpm. The tracker "
+           "measures the **near (right) leg** and the pelvis; the far leg is behind the bicycle and "
+           "the near leg, held and reported as not measured (docs/tracker.md, \"A lower body\"). "
+           "So: both legs' energies and internal work from the truth, and the near leg's from the "
+           "track against the truth. The internal work counts one limb per leg (no exchange "
+           "between the legs), about the whole body's centre of mass (`reference=\"body\"`: "
+           "the trunk still on the saddle); the crank cycles come from the right pedal spindle. "
+           "The first cycle holds the filter's start, where the velocities are not known yet "
+           "(on 150 frames, seed 0: near leg 22.2 J tracked vs 8.2 J true in cycle 1, 9.3 vs "
+           "8.6 J in cycle 2; both legs 19.4 and 20.4 J true)."),
+    ("code", '''from monotrack.biomech import mechanical_work, model_limbs
+cyc = work / "cyclist"
+write_sequence(SynthConfig(scene="cyclist", frames=FRAMES, fps=60.0, seed=0, output="png"), cyc)
+body = load_model(cyc / "model")
+track_video(cyc / "frames", body, load_camera(cyc / "camera.json"), read_init(cyc / "init.json", body.dof_names),
+            work / "cyclist_track", fps=60.0, progress=False, store_matches=False)
+b_poses = read_pose_csv(work / "cyclist_track" / "poses.csv", body.dof_names)
+b_truth = read_pose_csv(cyc / "truth.csv", body.dof_names)
+b_inertias = segment_inertias(body, "deleva", body_mass=75.0, sex="male")  # both thighs, shanks, feet
+near = {k: v for k, v in b_inertias.items() if k.endswith("_r")}
+# Konig's split about the whole body's centre of mass (75 kg; the trunk still on the saddle), so
+# that one leg's internal energy means the same alone and with the other leg
+kw = dict(gravity_cam=gravity_cam, reference="body", body_mass=75.0)
+both_true = analyse_energy(b_truth, body, b_inertias, cutoff_hz=None, **kw)
+near_true = analyse_energy(b_truth, body, near, cutoff_hz=None, **kw)
+near_est = analyse_energy(b_poses, body, near, **kw)
+print("segments:", list(b_inertias), "limbs:", model_limbs(body, b_inertias))
+print(f"{len(both_true.work)} crank cycles (right pedal spindle); cadence",
+      [round(r["cadence_rpm"], 1) for r in both_true.work])
+print("cycle  rpm   internal work (J): both legs truth | near leg truth | near leg tracked")
+for a, b, c in zip(both_true.work, near_true.work, near_est.work):
+    print(f"{a['cycle'] + 1:>5} {a['cadence_rpm']:5.1f}   {a['w_internal']:10.2f} | {b['w_internal']:14.2f} | {c['w_internal']:16.2f}")
+fig, ax = plt.subplots(figsize=(9, 3.5))
+for part, color in (("thigh_r", "tab:blue"), ("shank_r", "tab:orange"), ("foot_r", "tab:green")):
+    ax.plot(b_truth.time, near_true.columns[f"{part}_e"], color=color, lw=2, alpha=.4, label=f"{part} truth")
+    ax.plot(b_poses.time, near_est.columns[f"{part}_e"], color=color, lw=1, label=f"{part} tracked")
+ax.set_xlabel("time (s)"); ax.set_ylabel("segment energy (J)"); ax.legend(ncol=3, fontsize=8); ax.grid(alpha=.3)
+'''),
 ]
 
 walk_cells = [

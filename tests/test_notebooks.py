@@ -27,5 +27,6 @@ def test_notebook_executes(name, frames, tmp_path, monkeypatch):
                    for o in c.get("outputs", []) if o.get("output_type") == "stream")
     if name == "energy_analysis.ipynb":
         assert "internal power" in text and "RMSE (deg)" in text
+        assert "internal work (J): both legs truth | near leg truth | near leg tracked" in text
     else:
         assert "frames:" in text and "registered on" in text
