@@ -594,15 +594,19 @@ class Tracker:
         self._set_held()
 
     def _set_held(self) -> None:
-        """The DOFs a frame need not measure are held inside their limits by one-sided priors
-        (:func:`~monotrack.solve.dof_limit_factors`); those that move no measured part are
-        also held at their last value (:meth:`_held_factors`)."""
-        req = {self.model.dof_names[i] for i in self._required}
-        self._held_names = [n for n in self.model.dof_names if n not in req]
+        """When some parts are not measured (a lower body's far leg), the DOFs that move no
+        measured part are held at their last value, and every DOF a frame need not measure is
+        held inside its limits by one-sided priors (:func:`~monotrack.solve.dof_limit_factors`;
+        :meth:`_held_factors`). A model measured whole is left as it was: on the leg, the
+        one-sided priors changed the reference sequence's varus-valgus RMSE from 1.17 to
+        1.31 deg (they shape the solver's path even where the optimum is inside the limits)."""
         m = self.model
+        req = {m.dof_names[i] for i in self._required}
         moving = {name for i in self._measured for name in m.chain(m.part_names[i])}
         self._unmeasured_dofs = np.array([j for j, n in enumerate(m.dof_names)
                                           if n not in moving], dtype=int)
+        self._held_names = ([n for n in m.dof_names if n not in req]
+                            if len(self._unmeasured_dofs) else [])
         self.limbs.parts = None if len(self._measured) == len(m.part_names) else set(
             self._measured)
 
