@@ -55,6 +55,7 @@ from monotrack.track._estimator import (
     SequenceEstimator,
     _gaussian_prior_factor,
 )
+from monotrack.track._viewwatch import ViewWatch
 from monotrack.track._modalities import (
     KeypointModality,
     KeypointSettings,
@@ -258,6 +259,22 @@ class TrackerConfig:
         The DOFs a frame must measure to be ``tracked`` (default the knee's flexion: what three
         keypoints see; its internal rotation and varus-valgus are weakly observed from one
         view and only reported). A model without any of them requires all its DOFs.
+    watch_view : bool
+        Tell a knocked camera from a moving body (:class:`monotrack.track._viewwatch.ViewWatch`,
+        with a detector's keypoints): a frame where every keypoint's apparent acceleration is
+        beyond :attr:`view_jump_accel` (plus :attr:`view_jump_sigmas` of noise) displaced the
+        view; until it returns, or for :attr:`view_jump_persist_s`, no frame is a measurement
+        (status ``predicted`` / ``lost``, the reason in the log). Without keypoints there is
+        no test (docs/tracker.md, "A knocked camera").
+    view_jump_accel : float
+        The largest apparent acceleration of the least-accelerating keypoint a body makes,
+        m/s² (at the body's depth): 30, about 3 g — the hip, whose acceleration is the
+        pelvis's, stays below that even in running; a 20 px knock at 2 m and 60 fps is ~300.
+    view_jump_sigmas : float
+        ... plus this many keypoint sigmas, propagated through the second difference.
+    view_jump_persist_s : float
+        A view displaced for this long (seconds) is a camera that moved for good: the tracker
+        re-acquires in it (its poses are then in the moved camera's frame).
     skip_repeated_frames : bool
         A frame whose pixels equal the previous frame's (a frozen camera, a duplicated frame
         of a variable-frame-rate video) measures nothing: it is ``predicted`` (the body moved,
@@ -319,6 +336,10 @@ class TrackerConfig:
     max_position_sigma_m: float = 0.05
     max_dof_sigma_deg: float = 20.0
     required_dofs: tuple[str, ...] = ("knee_flexion",)
+    watch_view: bool = True
+    view_jump_accel: float = 30.0
+    view_jump_sigmas: float = 2.5
+    view_jump_persist_s: float = 0.5
     skip_repeated_frames: bool = True
     seed: int = 0
 
@@ -333,7 +354,8 @@ class TrackerConfig:
                      "sigma_px", "reinit_search_factor", "keypoint_sigma_rel",
                      "keypoint_min_sigma_px", "keypoint_agree_sigmas", "mask_band_px", "mask_sigma_px",
                      "keypoint_tilt_sigma", "reinit_rotation_sigma",
-                     "max_innovation", "max_position_sigma_m", "max_dof_sigma_deg"):
+                     "max_innovation", "max_position_sigma_m", "max_dof_sigma_deg",
+                     "view_jump_accel", "view_jump_sigmas", "view_jump_persist_s"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
                 raise InputError(f"expected a positive number, got {v!r}", field=name)
@@ -367,7 +389,8 @@ class TrackerConfig:
             if getattr(self, name) not in allowed:
                 raise InputError(f"expected one of {', '.join(allowed)}, got "
                                  f"{getattr(self, name)!r}", field=name)
-        for name in ("limb_outline_correction", "keypoint_tilts", "reinit_keeps_uncertainty"):
+        for name in ("limb_outline_correction", "keypoint_tilts", "reinit_keeps_uncertainty",
+                     "watch_view"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise InputError(f"expected True or False, got {getattr(self, name)!r}",
                                  field=name)
@@ -535,6 +558,9 @@ class Tracker:
         self._rendered: tuple | None = None
         self._previous_image: str | None = None  # digest of the last frame's pixels
         self._ambiguous: str | None = None  # why initialize()'s registrations disagree
+        self.view = ViewWatch(c.view_jump_accel, c.view_jump_sigmas,
+                              max(1, int(round(c.view_jump_persist_s * self.fps))), 1.0 / self.fps)
+        self._view_seen: int | None = None  # the last frame the view watch took
         kmap = default_keypoint_map(model, c.side) if keypoint_map is None else keypoint_map
         self.keypoints = (KeypointModality(model, camera, kmap, KeypointSettings.from_config(c))
                           if kmap else None)
@@ -989,6 +1015,8 @@ class Tracker:
         mask = self._use_detection(detection)
         kp = self.keypoints.matches(detection) if self.keypoints is not None else []
         kp_factors = self.keypoints.factors(kp, X(frame), Q(frame)) if kp else []
+        if self._view_seen != frame:  # the sequence's first frame (a re-initialisation's was)
+            self._watch_view(frame, kp, cam_T_model)
         starts = [(cam_T_model, np.asarray(dofs, float))] + [
             (p, np.asarray(q, float)) for p, q in alternatives]
         tries = []
@@ -1211,6 +1239,8 @@ class Tracker:
                                                "or duplicated frame): not a measurement")
         mask = self._use_detection(detection)
         kp = self.keypoints.matches(detection) if self.keypoints is not None else []
+        if self._watch_view(frame, kp, pred.pose):
+            return self._unmeasured(frame, t0, self.view.reason(frame, self._px_per_m(pred.pose)))
         centre = pred
         if kp:
             if frame - self._last_good >= c.reinit_after:
@@ -1307,6 +1337,40 @@ class Tracker:
                            tracks, kp if chosen is not None else [],
                            "" if status == "tracked" else (verdict[-1] if verdict else
                                                            "too few consistent matches"))
+
+    def _px_per_m(self, pose: gtsam.Pose3) -> float:
+        """Pixels per metre at the root's depth (``fx / Z``; NaN behind the camera)."""
+        z = float(np.asarray(pose.translation())[2])
+        return self.camera.fx / z if z > 0 else float("nan")
+
+    def _watch_view(self, frame: int, kp, pose: gtsam.Pose3) -> bool:
+        """Give this frame's keypoints to the view watch (:attr:`TrackerConfig.watch_view`);
+        log what happened to the view; whether the view is displaced (not a measurement)."""
+        self._view_seen = frame
+        if not self.config.watch_view:
+            return False
+        ppm = self._px_per_m(pose)
+        event = self.view.observe(frame, kp, ppm)
+        j = self.view.last_jump
+        if event == "jumped":
+            o = j["offset"]
+            self.log.append(
+                f"frame {frame}: the view jumped by ({o[0]:+.1f}, {o[1]:+.1f}) px: every "
+                f"keypoint's apparent acceleration ({', '.join(f'{a:.0f}' for a in j['accel'])}"
+                f" px/frame²) beyond a body's ({', '.join(f'{b:.0f}' for b in j['bound'])}: "
+                f"{self.config.view_jump_accel:g} m/s² at {1000 / ppm:.2f} mm/px plus "
+                f"{self.config.view_jump_sigmas:g} sigmas); a knocked camera, not a body move")
+        elif event == "returned":
+            self.log.append(f"frame {frame}: the view returned (a jump of "
+                            f"({j['offset'][0]:+.1f}, {j['offset'][1]:+.1f}) px back)")
+        elif event == "moved":
+            o = j["offset"]
+            self.log.append(
+                f"frame {frame}: the view has stayed displaced by ({o[0]:+.0f}, {o[1]:+.0f}) px "
+                f"since frame {j['frame']}: taken as a camera that moved for good; the tracker "
+                "re-acquires in the new view (poses from here on are in the moved camera's "
+                "frame, not the calibrated one's)")
+        return self.view.displaced
 
     def _unmeasured(self, frame: int, t0: float, reason: str) -> FrameResult:
         """A frame that measures nothing: the prediction, ``predicted`` or ``lost``."""
@@ -1488,7 +1552,7 @@ class Tracker:
                     self._last_good_state.velocity, self._last_good_state.covariance),
                 "config": asdict(self.config), "dof_names": self.model.dof_names,
                 "keypoints": None if self.keypoints is None else self.keypoints.state(),
-                "previous_image": self._previous_image}
+                "previous_image": self._previous_image, "view": self.view.state()}
 
     def load_state_dict(self, d: dict) -> None:
         """Continue from :meth:`state_dict` (the same model, camera and config)."""
@@ -1520,3 +1584,5 @@ class Tracker:
         if self.keypoints is not None:
             self.keypoints.load_state(d.get("keypoints"))
         self._previous_image = d.get("previous_image")
+        self.view.load_state(d.get("view"))
+        self._view_seen = int(d["frame"])
