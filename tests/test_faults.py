@@ -28,18 +28,28 @@ AFTER = 12  # frames tracked after the view returns
 FRAMES = 28 + 60 + AFTER  # faults start at frame 12, 20 or 28 (three phases of the pedalling)
 
 
-@pytest.fixture(scope="module")
-def clip(tmp_path_factory):
-    d = tmp_path_factory.mktemp("faults")
-    write_sequence(SynthConfig(frames=FRAMES, fps=60.0, seed=5, output="png"), d, overwrite=True)
+def _make_clip(d, seed: int, detector_seed: int = 7):
+    write_sequence(SynthConfig(frames=FRAMES, fps=60.0, seed=seed, output="png"), d,
+                   overwrite=True)
     model = load_model(d / "model")
     camera = load_camera(d / "camera.json")
     truth = read_pose_csv(d / "truth.csv", model.dof_names)
     frames = [cv2.imread(str(d / "frames" / f"{k:05d}.png"), 0) for k in range(FRAMES)]
-    rng = np.random.default_rng(7)
+    rng = np.random.default_rng(detector_seed)
     dets = [detection_at(model, camera, truth.pose(k), truth.dofs[k], rng=rng, noise=1.0)
             for k in range(FRAMES)]
     return d, model, camera, truth, frames, dets
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory):
+    return _make_clip(tmp_path_factory.mktemp("faults"), 5)
+
+
+@pytest.fixture(scope="module")
+def clip8(tmp_path_factory):
+    """Another texture, sensor noise and detector noise."""
+    return _make_clip(tmp_path_factory.mktemp("faults8"), 8, detector_seed=8)
 
 
 def _inject(kind: str, n: int, start: int, clip):
@@ -48,7 +58,7 @@ def _inject(kind: str, n: int, start: int, clip):
     imgs, ds = list(frames), list(dets)
     rng = np.random.default_rng(1)
     shift = np.float32([[1, 0, 20], [0, 1, 10]])
-    for k in range(start, start + n):
+    for k in range(start, min(start + n, len(frames))):
         if kind == "black":
             imgs[k], ds[k] = np.zeros_like(frames[k]), None
         elif kind == "noise":
@@ -79,25 +89,40 @@ def _errors(r, truth):
             1000 * np.abs(t[:2] - tt[:2]).max(), 1000 * abs(t[2] - tt[2]))
 
 
-def _check(kind: str, n: int, start: int, clip):
+def _run(imgs, ds, clip, config=None):
     d, model, camera, truth, frames, dets = clip
-    imgs, ds = _inject(kind, n, start, clip)
     init = read_init(d / "init.json", model.dof_names)
-    res = Tracker(model, camera, 60.0).run(list(enumerate(imgs)), init.cam_T_model, init.dofs,
-                                           detections=lambda k: ds[k])
+    tracker = Tracker(model, camera, 60.0, config)
+    res = tracker.run(list(enumerate(imgs)), init.cam_T_model, init.dofs,
+                      detections=lambda k: ds[k])
+    return res, tracker
+
+
+def _wrong(res, truth):
+    """The frames tracked outside FRAME_BOUNDS: (frame, knee deg, xy mm, z mm)."""
     wrong = []
     for r in res:
         knee, xy, z = _errors(r, truth)
         if r.status == "tracked" and (knee > FRAME_BOUNDS["knee_deg"]
                                       or xy > FRAME_BOUNDS["xy_mm"] or z > FRAME_BOUNDS["z_mm"]):
             wrong.append((r.frame, round(knee, 1), round(xy), round(z)))
+    return wrong
+
+
+def _check(kind: str, n: int, start: int, clip):
+    d, model, camera, truth, frames, dets = clip
+    imgs, ds = _inject(kind, n, start, clip)
+    res, _ = _run(imgs, ds, clip)
+    wrong = _wrong(res, truth)
     assert not wrong, (f"{kind} {n} from {start}: tracked outside the bounds (frame, knee deg, "
                        f"xy mm, z mm): {wrong[:5]}")
     back = start + n
     again = [r.frame for r in res[back:] if r.status == "tracked"]
     assert again and again[0] - back < 10, f"{kind} {n}: not tracked again within 10 frames"
-    if kind in ("black", "noise", "frozen") and n > 1:
+    if kind in ("black", "noise", "frozen", "shifted") and n > 1:
         assert all(r.status != "tracked" for r in res[start:back])
+    if kind == "shifted":  # refused as a displaced view, not as a bad fit
+        assert all("the view is displaced" in r.reason for r in res[start:back])
     assert all(r.reason for r in res if r.status != "tracked")
     return res
 
@@ -109,22 +134,67 @@ def _check(kind: str, n: int, start: int, clip):
     # the view returning at other phases of the pedalling (issue 18: from frame 20 the
     # re-initialisation used to settle 45-60 mm / 3-5 deg and 120-135 mm off in depth and
     # report it tracked; docs/tracker.md, "Re-initialisation")
-    ("black", 15, 20), ("black", 60, 20), ("black", 15, 28), ("black", 60, 28)])
+    ("black", 15, 20), ("black", 60, 20), ("black", 15, 28), ("black", 60, 28),
+    # the camera knocked 20 px right, 10 px down for 5 frames and back (docs/tracker.md, "A
+    # knocked camera": it used to be followed as a body move, 43-56 mm off and tracked)
+    ("shifted", 5, 12), ("shifted", 5, 20), ("shifted", 5, 28)])
 def test_fault_never_tracked_wrong_and_recovered(clip, kind, n, start):
     _check(kind, n, start, clip)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known (issue 18 open): a 20 px camera shift for 5 frames "
-                   "is followed as a body move (x/y 43-56 mm off, tracked; on seed 8 the frame-to-"
-                   "frame tracking then drifts to -147 mm in depth): the points, limbs and "
-                   "keypoints all move with the image, the motion model's gate (12 sigmas) lets "
-                   "the jump through after one refused frame, and nothing in one view tells a "
-                   "moved camera from a moved body without a model of the background. Measured "
-                   "on seeds 3, 5 and 8 alike.")
-@pytest.mark.parametrize("kind,n,start", [("shifted", 5, 12)])
-def test_fault_known_failures(clip, kind, n, start):
-    _check(kind, n, start, clip)
+@pytest.mark.parametrize("kind,n,start", [("shifted", 5, 12), ("shifted", 5, 28),
+                                          ("black", 15, 20)])
+def test_fault_other_seed(clip8, kind, n, start):
+    """The knocked camera on another texture and another draw of the detector's noise."""
+    _check(kind, n, start, clip8)
+
+
+@pytest.mark.slow
+def test_a_camera_moved_for_good_is_reacquired(clip):
+    """A view displaced for longer than ``view_jump_persist_s`` (0.5 s) is taken as a camera
+    that moved: not tracked until then, tracked again (in the moved view) right after, and
+    the log says so."""
+    d, model, camera, truth, frames, dets = clip
+    start, persist = 12, 30
+    imgs, ds = _inject("shifted", FRAMES, start, clip)
+    res, tracker = _run(imgs[:start + persist + AFTER], ds[:start + persist + AFTER], clip)
+    assert all(r.status != "tracked" for r in res[start:start + persist])
+    assert all("the view is displaced" in r.reason for r in res[start:start + persist])
+    again = [r.frame for r in res[start + persist:] if r.status == "tracked"]
+    assert again and again[0] - (start + persist) < 10, [r.status for r in res]
+    assert any(f"frame {start + persist}: the view has stayed displaced" in line
+               and "moved for good" in line for line in tracker.log)
+    assert not _wrong(res[:start], truth)
+
+
+@pytest.mark.slow
+def test_a_fast_plausible_motion_is_not_refused(clip):
+    """The whole image swaying as a body would (4 Hz, 18 px, peak apparent acceleration 2.5 g
+    as a running hip's: under the 3 g of ``view_jump_accel``; 3.2 px of second difference a
+    frame) is tracked exactly as without the view watch: never taken for a knock."""
+    from monotrack.track import TrackerConfig
+
+    d, model, camera, truth, frames, dets = clip
+    z = float(truth.pose(0).translation()[2])
+    amp_px = 25.0 / (2 * np.pi * 4.0) ** 2 * camera.fx / z  # 2.5 g at 4 Hz, in pixels
+    imgs, ds = [], []
+    n = 48
+    for k in range(n):
+        sx = amp_px * np.sin(2 * np.pi * 4.0 * k / 60.0)
+        sy = 0.5 * amp_px * np.sin(2 * np.pi * 4.0 * k / 60.0 + 1.0)
+        h, w = frames[k].shape
+        m = np.float32([[1, 0, sx], [0, 1, sy]])
+        imgs.append(cv2.warpAffine(frames[k], m, (w, h), borderMode=cv2.BORDER_REPLICATE))
+        det = dets[k]
+        ds.append(PersonDetection(det.names, det.pixels + [sx, sy], det.confidence,
+                                  cv2.warpAffine(det.mask, m, (w, h)), image_size=det.image_size))
+    res, tracker = _run(imgs, ds, clip)
+    ref, _ = _run(imgs, ds, clip, TrackerConfig(watch_view=False))
+    assert not any("the view" in line for line in tracker.log)
+    assert [r.status for r in res] == [r.status for r in ref]
+    assert all(np.allclose(r.state.pose.matrix(), q.state.pose.matrix()) for r, q in zip(res, ref))
+    assert sum(r.status == "tracked" for r in res) >= 0.9 * n
 
 
 def test_a_repeated_frame_is_not_a_measurement(clip):
