@@ -81,3 +81,14 @@ def test_the_state_resumes_exactly():
     rest_a = [w.observe(k, _kp(legs[k]), PX_PER_M) for k in range(22, 60)]
     rest_b = [w2.observe(k, _kp(legs[k]), PX_PER_M) for k in range(22, 60)]
     assert rest_a == rest_b and "moved" in rest_a
+
+
+def test_a_change_of_velocity_is_not_a_step():
+    """A whole-leg impact (every keypoint's velocity changes by 15 px a frame at once) passes
+    the acceleration bound once; the frame after shows a ramp, not a step: forgotten."""
+    legs = _legs(60, np.random.default_rng(5))
+    for k in range(20, 60):
+        legs[k] = legs[k] + [15.0 * (k - 19), 0.0]
+    ev, w = _events(legs)
+    assert ev[20] == "jumped" and ev[21] == "not a step"
+    assert not any(ev[22:]) and not w.displaced

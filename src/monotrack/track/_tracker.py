@@ -1363,6 +1363,9 @@ class Tracker:
         elif event == "returned":
             self.log.append(f"frame {frame}: the view returned (a jump of "
                             f"({j['offset'][0]:+.1f}, {j['offset'][1]:+.1f}) px back)")
+        elif event == "not a step":
+            self.log.append(f"frame {frame}: the jump of frame {j['frame']} goes on as a change of "
+                            "the keypoints' velocity, not a step of the view: not a knocked camera")
         elif event == "moved":
             o = j["offset"]
             self.log.append(

@@ -24,7 +24,9 @@ body's real accelerations in them make it larger, never smaller); until there ar
 it is a keypoint's absolute error (the detector's bias about the joint, which changes slowly
 and cancels in the difference, and its jitter), two to three times the jitter on the
 synthetic detector. The jump's size (the median keypoint's step) is added to the view's
-displacement. While the view is displaced the frames are not measurements. It **returns** when
+displacement. The next test confirms it: a step leaves the corrected positions still, a change
+of velocity (an impact: the keypoints go on moving away as much again) does not, and is
+forgotten. While the view is displaced the frames are not measurements. It **returns** when
 a later step is nearer minus the displacement than zero; a displacement held for ``persist``
 frames is a camera that moved for good: forgotten, and the tracker re-acquires in the new view.
 """
@@ -68,6 +70,7 @@ class ViewWatch:
         self._history: list[tuple[int, dict]] = []  # last two frames: {name: (pixel, sigma)}
         self.last_jump: dict | None = None  # the figures of the last jump found (for the log)
         self._jitter: list[float] = []  # recent |A| / ||w||: position jitter samples, pixels
+        self._unconfirmed: np.ndarray | None = None  # the onset's step, until the next test
 
     @property
     def displaced(self) -> bool:
@@ -113,12 +116,22 @@ class ViewWatch:
                               "accel": np.linalg.norm(A, axis=1), "bound": bound}
             self._forget(keep_history=True)
             return "returned"
+        if self._unconfirmed is not None:
+            first = self._unconfirmed
+            self._unconfirmed = None
+            if np.linalg.norm(step - first) < np.linalg.norm(step):
+                # the corrected positions go on moving away as much again: the keypoints'
+                # velocity changed (a ramp, an impact), their positions did not step
+                self.last_jump = {"frame": self.onset, "offset": first}
+                self._forget()
+                return "not a step"
         if not np.all(mag > bound):
             self._jitter = (self._jitter + list(mag / wn))[-JITTER_SAMPLES:]
         if np.all(mag > bound):
             self.offset = self.offset + step
             if self.onset is None:
                 self.onset = c
+                self._unconfirmed = step.copy()
             self.last_jump = {"frame": c, "offset": step,
                               "accel": np.linalg.norm(A, axis=1), "bound": bound}
             if np.linalg.norm(self.offset) < np.min(bound):  # jumped back some other way
@@ -135,6 +148,7 @@ class ViewWatch:
     def _forget(self, keep_history: bool = False) -> None:
         self.offset = np.zeros(2)
         self.onset = None
+        self._unconfirmed = None
         if not keep_history:
             self._history = []
 
@@ -151,6 +165,7 @@ class ViewWatch:
     def state(self) -> dict:
         return {"offset": self.offset.tolist(), "onset": self.onset,
                 "jitter": list(map(float, self._jitter)),
+                "unconfirmed": None if self._unconfirmed is None else self._unconfirmed.tolist(),
                 "history": [(f, {n: (p.tolist(), s) for n, (p, s) in z.items()})
                             for f, z in self._history]}
 
@@ -159,5 +174,7 @@ class ViewWatch:
         self.offset = np.asarray(d.get("offset", [0.0, 0.0]), float)
         self.onset = None if d.get("onset") is None else int(d["onset"])
         self._jitter = [float(x) for x in d.get("jitter", [])]
+        u = d.get("unconfirmed")
+        self._unconfirmed = None if u is None else np.asarray(u, float)
         self._history = [(int(f), {n: (np.asarray(p, float), float(s)) for n, (p, s) in
                                    dict(z).items()}) for f, z in d.get("history", [])]
