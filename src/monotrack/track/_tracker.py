@@ -55,7 +55,6 @@ from monotrack.track._estimator import (
     SequenceEstimator,
     _gaussian_prior_factor,
 )
-from monotrack.track._viewwatch import ViewWatch
 from monotrack.track._modalities import (
     KeypointModality,
     KeypointSettings,
@@ -63,6 +62,7 @@ from monotrack.track._modalities import (
     SilhouetteModality,
     default_keypoint_map,
 )
+from monotrack.track._viewwatch import ViewWatch
 
 __all__ = ["FrameResult", "Tracker", "TrackerConfig", "TrackedSurfacePoint"]
 
@@ -271,7 +271,9 @@ class TrackerConfig:
         m/s² (at the body's depth): 30, about 3 g — the hip, whose acceleration is the
         pelvis's, stays below that even in running; a 20 px knock at 2 m and 60 fps is ~300.
     view_jump_sigmas : float
-        ... plus this many keypoint sigmas, propagated through the second difference.
+        ... plus this many sigmas of the detector's frame-to-frame jitter (estimated from the
+        keypoints' own recent second differences; until there are enough, the keypoints'
+        sigmas), propagated through the second difference.
     view_jump_persist_s : float
         A view displaced for this long (seconds) is a camera that moved for good: the tracker
         re-acquires in it (its poses are then in the moved camera's frame).
