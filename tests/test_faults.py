@@ -57,7 +57,8 @@ def _inject(kind: str, n: int, start: int, clip):
     d, model, camera, truth, frames, dets = clip
     imgs, ds = list(frames), list(dets)
     rng = np.random.default_rng(1)
-    shift = np.float32([[1, 0, 20], [0, 1, 10]])
+    dx, dy = (8.0, 4.0) if kind == "nudged" else (20.0, 10.0)
+    shift = np.float32([[1, 0, dx], [0, 1, dy]])
     for k in range(start, min(start + n, len(frames))):
         if kind == "black":
             imgs[k], ds[k] = np.zeros_like(frames[k]), None
@@ -65,11 +66,11 @@ def _inject(kind: str, n: int, start: int, clip):
             imgs[k], ds[k] = rng.integers(0, 256, frames[k].shape).astype(np.uint8), None
         elif kind == "frozen":
             imgs[k], ds[k] = frames[start - 1], dets[start - 1]
-        elif kind == "shifted":  # the camera knocked 20 px right, 10 px down
-            h, w = frames[k].shape
+        elif kind in ("shifted", "nudged"):  # the camera knocked 20 px right, 10 px down
+            h, w = frames[k].shape                # (nudged: 8 px, 4 px)
             imgs[k] = cv2.warpAffine(frames[k], shift, (w, h), borderMode=cv2.BORDER_REPLICATE)
             det = dets[k]
-            ds[k] = PersonDetection(det.names, det.pixels + [20.0, 10.0], det.confidence,
+            ds[k] = PersonDetection(det.names, det.pixels + [dx, dy], det.confidence,
                                     cv2.warpAffine(det.mask, shift, (w, h)),
                                     image_size=det.image_size)
         elif kind == "occluder":  # a 150 px grey board over the knee
@@ -119,9 +120,9 @@ def _check(kind: str, n: int, start: int, clip):
     back = start + n
     again = [r.frame for r in res[back:] if r.status == "tracked"]
     assert again and again[0] - back < 10, f"{kind} {n}: not tracked again within 10 frames"
-    if kind in ("black", "noise", "frozen", "shifted") and n > 1:
+    if kind in ("black", "noise", "frozen", "shifted", "nudged") and n > 1:
         assert all(r.status != "tracked" for r in res[start:back])
-    if kind == "shifted":  # refused as a displaced view, not as a bad fit
+    if kind in ("shifted", "nudged"):  # refused as a displaced view, not as a bad fit
         assert all("the view is displaced" in r.reason for r in res[start:back])
     assert all(r.reason for r in res if r.status != "tracked")
     return res
@@ -137,14 +138,16 @@ def _check(kind: str, n: int, start: int, clip):
     ("black", 15, 20), ("black", 60, 20), ("black", 15, 28), ("black", 60, 28),
     # the camera knocked 20 px right, 10 px down for 5 frames and back (docs/tracker.md, "A
     # knocked camera": it used to be followed as a body move, 43-56 mm off and tracked)
-    ("shifted", 5, 12), ("shifted", 5, 20), ("shifted", 5, 28)])
+    ("shifted", 5, 12), ("shifted", 5, 20), ("shifted", 5, 28),
+    # 9 px: under the keypoints' jitter bound (10 px), seen by the measured leg's parts
+    ("nudged", 5, 12), ("nudged", 5, 28)])
 def test_fault_never_tracked_wrong_and_recovered(clip, kind, n, start):
     _check(kind, n, start, clip)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind,n,start", [("shifted", 5, 12), ("shifted", 5, 28),
-                                          ("black", 15, 20)])
+                                          ("nudged", 5, 20), ("black", 15, 20)])
 def test_fault_other_seed(clip8, kind, n, start):
     """The knocked camera on another texture and another draw of the detector's noise."""
     _check(kind, n, start, clip8)

@@ -264,8 +264,9 @@ class TrackerConfig:
         with a detector's keypoints): a frame where every keypoint's apparent acceleration is
         beyond :attr:`view_jump_accel` (plus :attr:`view_jump_sigmas` of noise) displaced the
         view; until it returns, or for :attr:`view_jump_persist_s`, no frame is a measurement
-        (status ``predicted`` / ``lost``, the reason in the log). Without keypoints there is
-        no test (docs/tracker.md, "A knocked camera").
+        (status ``predicted`` / ``lost``, the reason in the log). The same test runs on the
+        parts' origins at each frame's own measurement (points and limbs), which sees knocks
+        of a few pixels, with or without a detector (docs/tracker.md, "A knocked camera").
     view_jump_accel : float
         The largest apparent acceleration of the least-accelerating keypoint a body makes,
         m/s² (at the body's depth): 30, about 3 g — the hip, whose acceleration is the
@@ -479,6 +480,15 @@ def _point_from_data(d) -> TrackedSurfacePoint:
 
 
 @dataclass
+class _Observed:
+    """A point of the measured leg given to a view watch (as a keypoint would be)."""
+
+    name: str
+    pixel: np.ndarray
+    sigma_px: float
+
+
+@dataclass
 class _Pending:
     """A point chosen during a renewal, made (patch, back-projection) with the others after."""
 
@@ -563,6 +573,12 @@ class Tracker:
         self.view = ViewWatch(c.view_jump_accel, c.view_jump_sigmas,
                               max(1, int(round(c.view_jump_persist_s * self.fps))), 1.0 / self.fps)
         self._view_seen: int | None = None  # the last frame the view watch took
+        # the same test on the parts' origins at the frame's own measurement (points and limbs,
+        # the gated localisation): a few tenths of a pixel where the keypoints jitter by one
+        self.view_parts = ViewWatch(c.view_jump_accel, c.view_jump_sigmas,
+                                    max(1, int(round(c.view_jump_persist_s * self.fps))),
+                                    1.0 / self.fps, min_points=min(3, len(model.part_names)),
+                                    what="every part of the measured leg jumped at once")
         kmap = default_keypoint_map(model, c.side) if keypoint_map is None else keypoint_map
         self.keypoints = (KeypointModality(model, camera, kmap, KeypointSettings.from_config(c))
                           if kmap else None)
@@ -1244,7 +1260,7 @@ class Tracker:
         if self._watch_view(frame, kp, pred.pose):
             return self._unmeasured(frame, t0, self.view.reason(frame, self._px_per_m(pred.pose)))
         centre = pred
-        if kp:
+        if kp and not self.view_parts.displaced:
             if frame - self._last_good >= c.reinit_after:
                 r = self._reinitialize(frame, image, t0, detection, kp)
                 if r is not None:
@@ -1288,6 +1304,9 @@ class Tracker:
             self.log.append(f"frame {frame}: points and limbs disagree with the keypoints; "
                             "not used")
             quality_ok = False
+        if self._watch_parts(frame, loc if quality_ok else None, pred.pose):
+            return self._unmeasured(frame, t0, self.view_parts.reason(
+                frame, self._px_per_m(pred.pose)))
         factors = []
         if quality_ok:
             try:
@@ -1351,23 +1370,27 @@ class Tracker:
         self._view_seen = frame
         if not self.config.watch_view:
             return False
-        ppm = self._px_per_m(pose)
-        event = self.view.observe(frame, kp, ppm)
-        j = self.view.last_jump
+        return self._view_event(frame, self.view, self.view.observe(
+            frame, kp, self._px_per_m(pose)), "every keypoint")
+
+    def _view_event(self, frame: int, watch: ViewWatch, event: str | None, who: str) -> bool:
+        """Log a view watch's event; whether that watch holds the view displaced."""
+        j = watch.last_jump
         if event == "jumped":
             o = j["offset"]
             self.log.append(
-                f"frame {frame}: the view jumped by ({o[0]:+.1f}, {o[1]:+.1f}) px: every "
-                f"keypoint's apparent acceleration ({', '.join(f'{a:.0f}' for a in j['accel'])}"
-                f" px/frame²) beyond a body's ({', '.join(f'{b:.0f}' for b in j['bound'])}: "
-                f"{self.config.view_jump_accel:g} m/s² at {1000 / ppm:.2f} mm/px plus "
+                f"frame {frame}: the view jumped by ({o[0]:+.1f}, {o[1]:+.1f}) px: {who}'s "
+                f"apparent acceleration ({', '.join(f'{a:.1f}' for a in j['accel'])}"
+                f" px/frame²) beyond a body's ({', '.join(f'{b:.1f}' for b in j['bound'])}: "
+                f"{self.config.view_jump_accel:g} m/s² at {j['mm_per_px']:.2f} mm/px plus "
                 f"{self.config.view_jump_sigmas:g} sigmas); a knocked camera, not a body move")
         elif event == "returned":
             self.log.append(f"frame {frame}: the view returned (a jump of "
-                            f"({j['offset'][0]:+.1f}, {j['offset'][1]:+.1f}) px back)")
+                            f"({j['offset'][0]:+.1f}, {j['offset'][1]:+.1f}) px back, seen by "
+                            f"{who})")
         elif event == "not a step":
             self.log.append(f"frame {frame}: the jump of frame {j['frame']} goes on as a change of "
-                            "the keypoints' velocity, not a step of the view: not a knocked camera")
+                            f"{who}'s velocity, not a step of the view: not a knocked camera")
         elif event == "moved":
             o = j["offset"]
             self.log.append(
@@ -1375,7 +1398,21 @@ class Tracker:
                 f"since frame {j['frame']}: taken as a camera that moved for good; the tracker "
                 "re-acquires in the new view (poses from here on are in the moved camera's "
                 "frame, not the calibrated one's)")
-        return self.view.displaced
+        return watch.displaced
+
+    def _watch_parts(self, frame: int, loc, pose: gtsam.Pose3) -> bool:
+        """Give the view watch of the parts this frame's measured pose (the gated
+        localisation ``loc``, or None); log what happened; whether the view is displaced."""
+        if not self.config.watch_view:
+            return False
+        obs = []
+        if loc is not None:
+            kin = self.model.kinematics(loc.cam_T_model, loc.dofs)
+            pix, ok = self.camera.project(np.asarray(kin.cam_T_parts)[:, :3, 3])
+            obs = [_Observed(name, pix[i], self.config.sigma_px)
+                   for i, name in enumerate(self.model.part_names) if ok[i]]
+        return self._view_event(frame, self.view_parts, self.view_parts.observe(
+            frame, obs, self._px_per_m(pose)), "every part of the measured leg")
 
     def _unmeasured(self, frame: int, t0: float, reason: str) -> FrameResult:
         """A frame that measures nothing: the prediction, ``predicted`` or ``lost``."""
@@ -1557,7 +1594,8 @@ class Tracker:
                     self._last_good_state.velocity, self._last_good_state.covariance),
                 "config": asdict(self.config), "dof_names": self.model.dof_names,
                 "keypoints": None if self.keypoints is None else self.keypoints.state(),
-                "previous_image": self._previous_image, "view": self.view.state()}
+                "previous_image": self._previous_image, "view": self.view.state(),
+                "view_parts": self.view_parts.state()}
 
     def load_state_dict(self, d: dict) -> None:
         """Continue from :meth:`state_dict` (the same model, camera and config)."""
@@ -1590,4 +1628,5 @@ class Tracker:
             self.keypoints.load_state(d.get("keypoints"))
         self._previous_image = d.get("previous_image")
         self.view.load_state(d.get("view"))
+        self.view_parts.load_state(d.get("view_parts"))
         self._view_seen = int(d["frame"])

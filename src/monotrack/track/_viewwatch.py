@@ -1,5 +1,11 @@
 """A knocked camera told from a moving body: the keypoints' apparent acceleration.
 
+The tracker runs two watches of this kind: one on the detected keypoints (each frame, before
+anything is matched), one on the origins of the model's parts at the frame's own measurement
+(the gated localisation of points and limbs: a few tenths of a pixel, against the keypoints'
+pixel of jitter; it sees smaller knocks, as long as the points and limbs are found at the
+knocked frame, i.e. within their search windows).
+
 A camera knocked for a few frames moves the whole image: every detected keypoint jumps by the
 same image vector at once, and back when the view returns. A body cannot do that: between
 frames its keypoints' image positions change with bounded accelerations, and at least one of a
@@ -60,11 +66,17 @@ class ViewWatch:
         A displacement held for this many frames is a camera that moved for good.
     dt : float
         Frame period, seconds.
+    min_points : int
+        Fewer common points than this in three frames and the test is not made.
+    what : str
+        What the points are, for the messages.
     """
 
-    def __init__(self, accel: float, sigmas: float, persist: int, dt: float):
+    def __init__(self, accel: float, sigmas: float, persist: int, dt: float,
+                 min_points: int = MIN_KEYPOINTS, what: str = "every keypoint jumped at once"):
         self.accel, self.sigmas, self.persist, self.dt = float(accel), float(sigmas), \
             int(persist), float(dt)
+        self.min_points, self.what = int(min_points), what
         self.offset = np.zeros(2)
         self.onset: int | None = None   # frame the current displacement appeared
         self._history: list[tuple[int, dict]] = []  # last two frames: {name: (pixel, sigma)}
@@ -93,14 +105,14 @@ class ViewWatch:
             if event is not None:
                 now = {m.name: (np.asarray(m.pixel, float) - self.offset, float(m.sigma_px))
                        for m in keypoints}
-        if len(now) >= MIN_KEYPOINTS:
+        if len(now) >= self.min_points:
             self._history = (self._history + [(frame, now)])[-2:]
         return event
 
     def _test(self, c: int, zc: dict, px_per_m: float) -> str | None:
         (a, za), (b, zb) = self._history
         names = [n for n in zc if n in za and n in zb]
-        if len(names) < MIN_KEYPOINTS or not (np.isfinite(px_per_m) and px_per_m > 0):
+        if len(names) < self.min_points or not (np.isfinite(px_per_m) and px_per_m > 0):
             return None
         h1, h2 = b - a, c - b
         wa, wb, wc = 2 / (h1 * (h1 + h2)), -2 / (h1 * h2), 2 / (h2 * (h1 + h2))
@@ -132,7 +144,7 @@ class ViewWatch:
             if self.onset is None:
                 self.onset = c
                 self._unconfirmed = step.copy()
-            self.last_jump = {"frame": c, "offset": step,
+            self.last_jump = {"frame": c, "offset": step, "mm_per_px": 1000 / px_per_m,
                               "accel": np.linalg.norm(A, axis=1), "bound": bound}
             if np.linalg.norm(self.offset) < np.min(bound):  # jumped back some other way
                 self._forget(keep_history=True)
@@ -157,7 +169,7 @@ class ViewWatch:
         o = self.offset
         mm = 1000 * np.linalg.norm(o) / px_per_m if px_per_m > 0 else float("nan")
         return (f"the view is displaced by ({o[0]:+.0f}, {o[1]:+.0f}) px since frame "
-                f"{self.onset} (every keypoint jumped at once, ~{mm:.0f} mm in "
+                f"{self.onset} ({self.what}, ~{mm:.0f} mm in "
                 f"{1000 * self.dt:.0f} ms: more than a body's "
                 f"{self.accel / 9.81:.0f} g; a knocked camera): not a measurement")
 
