@@ -570,15 +570,15 @@ class Tracker:
         self._rendered: tuple | None = None
         self._previous_image: str | None = None  # digest of the last frame's pixels
         self._ambiguous: str | None = None  # why initialize()'s registrations disagree
+        # the displaced view, seen by the detected keypoints and by the parts' origins at each
+        # frame's own measurement (points and limbs: tenths of a pixel where the keypoints
+        # jitter by one)
         self.view = ViewWatch(c.view_jump_accel, c.view_jump_sigmas,
-                              max(1, int(round(c.view_jump_persist_s * self.fps))), 1.0 / self.fps)
+                              max(1, int(round(c.view_jump_persist_s * self.fps))), 1.0 / self.fps,
+                              channels={"keypoints": (3, "every keypoint"),
+                                        "parts": (min(3, len(model.part_names)),
+                                                  "every part of the measured leg")})
         self._view_seen: int | None = None  # the last frame the view watch took
-        # the same test on the parts' origins at the frame's own measurement (points and limbs,
-        # the gated localisation): a few tenths of a pixel where the keypoints jitter by one
-        self.view_parts = ViewWatch(c.view_jump_accel, c.view_jump_sigmas,
-                                    max(1, int(round(c.view_jump_persist_s * self.fps))),
-                                    1.0 / self.fps, min_points=min(3, len(model.part_names)),
-                                    what="every part of the measured leg jumped at once")
         kmap = default_keypoint_map(model, c.side) if keypoint_map is None else keypoint_map
         self.keypoints = (KeypointModality(model, camera, kmap, KeypointSettings.from_config(c))
                           if kmap else None)
@@ -1257,10 +1257,9 @@ class Tracker:
                                                "or duplicated frame): not a measurement")
         mask = self._use_detection(detection)
         kp = self.keypoints.matches(detection) if self.keypoints is not None else []
-        if self._watch_view(frame, kp, pred.pose):
-            return self._unmeasured(frame, t0, self.view.reason(frame, self._px_per_m(pred.pose)))
+        self._watch_view(frame, kp, pred.pose)
         centre = pred
-        if kp and not self.view_parts.displaced:
+        if kp and not self.view.displaced:  # no re-initialisation on a displaced view
             if frame - self._last_good >= c.reinit_after:
                 r = self._reinitialize(frame, image, t0, detection, kp)
                 if r is not None:
@@ -1305,8 +1304,8 @@ class Tracker:
                             "not used")
             quality_ok = False
         if self._watch_parts(frame, loc if quality_ok else None, pred.pose):
-            return self._unmeasured(frame, t0, self.view_parts.reason(
-                frame, self._px_per_m(pred.pose)))
+            # matched all the same, so that the parts see the view return
+            return self._unmeasured(frame, t0, self.view.reason(frame, self._px_per_m(pred.pose)))
         factors = []
         if quality_ok:
             try:
@@ -1370,12 +1369,13 @@ class Tracker:
         self._view_seen = frame
         if not self.config.watch_view:
             return False
-        return self._view_event(frame, self.view, self.view.observe(
-            frame, kp, self._px_per_m(pose)), "every keypoint")
+        return self._view_event(frame, self.view.observe(frame, kp, self._px_per_m(pose),
+                                                         "keypoints"))
 
-    def _view_event(self, frame: int, watch: ViewWatch, event: str | None, who: str) -> bool:
-        """Log a view watch's event; whether that watch holds the view displaced."""
-        j = watch.last_jump
+    def _view_event(self, frame: int, event: str | None) -> bool:
+        """Log a view watch's event; whether the view is displaced."""
+        j = self.view.last_jump
+        who = j.get("what", "") if j else ""
         if event == "jumped":
             o = j["offset"]
             self.log.append(
@@ -1398,7 +1398,7 @@ class Tracker:
                 f"since frame {j['frame']}: taken as a camera that moved for good; the tracker "
                 "re-acquires in the new view (poses from here on are in the moved camera's "
                 "frame, not the calibrated one's)")
-        return watch.displaced
+        return self.view.displaced
 
     def _watch_parts(self, frame: int, loc, pose: gtsam.Pose3) -> bool:
         """Give the view watch of the parts this frame's measured pose (the gated
@@ -1411,8 +1411,8 @@ class Tracker:
             pix, ok = self.camera.project(np.asarray(kin.cam_T_parts)[:, :3, 3])
             obs = [_Observed(name, pix[i], self.config.sigma_px)
                    for i, name in enumerate(self.model.part_names) if ok[i]]
-        return self._view_event(frame, self.view_parts, self.view_parts.observe(
-            frame, obs, self._px_per_m(pose)), "every part of the measured leg")
+        return self._view_event(frame, self.view.observe(frame, obs, self._px_per_m(pose),
+                                                         "parts"))
 
     def _unmeasured(self, frame: int, t0: float, reason: str) -> FrameResult:
         """A frame that measures nothing: the prediction, ``predicted`` or ``lost``."""
@@ -1594,8 +1594,7 @@ class Tracker:
                     self._last_good_state.velocity, self._last_good_state.covariance),
                 "config": asdict(self.config), "dof_names": self.model.dof_names,
                 "keypoints": None if self.keypoints is None else self.keypoints.state(),
-                "previous_image": self._previous_image, "view": self.view.state(),
-                "view_parts": self.view_parts.state()}
+                "previous_image": self._previous_image, "view": self.view.state()}
 
     def load_state_dict(self, d: dict) -> None:
         """Continue from :meth:`state_dict` (the same model, camera and config)."""
@@ -1628,5 +1627,4 @@ class Tracker:
             self.keypoints.load_state(d.get("keypoints"))
         self._previous_image = d.get("previous_image")
         self.view.load_state(d.get("view"))
-        self.view_parts.load_state(d.get("view_parts"))
         self._view_seen = int(d["frame"])

@@ -52,141 +52,184 @@ MIN_JITTER_SAMPLES = 15
 MIN_JITTER_PX = 0.3
 
 
+class _Channel:
+    """One kind of observed point (keypoints, the measured parts): its last two frames and
+    its jitter samples."""
+
+    def __init__(self, min_points: int, what: str):
+        self.min_points, self.what = int(min_points), what
+        self.history: list[tuple[int, dict]] = []  # last two frames: {name: (pixel, sigma)}
+        self.jitter: list[float] = []  # recent |A| / ||w||: position jitter samples, pixels
+
+    def jitter_px(self) -> float:
+        """The frame-to-frame jitter per image coordinate, pixels (the recent samples' median
+        over the Rayleigh median's sqrt(2 ln 2))."""
+        return max(MIN_JITTER_PX, float(np.median(self.jitter)) / np.sqrt(2 * np.log(2)))
+
+
 class ViewWatch:
-    """The view's displacement, followed from the keypoints frame by frame.
+    """The view's displacement, followed frame by frame from one or more kinds of points.
+
+    The displacement is one; each kind of point (``channel``: the detected keypoints, the
+    parts at the frame's measurement) has its own history and jitter, and any of them may see
+    the view jump, return, or stay.
 
     Parameters
     ----------
     accel : float
-        The largest apparent acceleration of the least-accelerating keypoint a body makes,
-        m/s².
+        The largest apparent acceleration of the least-accelerating point a body makes, m/s².
     sigmas : float
-        Noise allowance, in the propagated keypoint sigmas.
+        Noise allowance, in the propagated jitter sigmas.
     persist : int
         A displacement held for this many frames is a camera that moved for good.
     dt : float
         Frame period, seconds.
-    min_points : int
-        Fewer common points than this in three frames and the test is not made.
-    what : str
-        What the points are, for the messages.
+    channels : dict, optional
+        ``{name: (min_points, what)}``: fewer common points than ``min_points`` in three frames
+        and that channel's test is not made; ``what`` names its points in the messages.
+        Default: one channel, ``"keypoints"``.
     """
 
     def __init__(self, accel: float, sigmas: float, persist: int, dt: float,
-                 min_points: int = MIN_KEYPOINTS, what: str = "every keypoint jumped at once"):
+                 channels: dict | None = None):
         self.accel, self.sigmas, self.persist, self.dt = float(accel), float(sigmas), \
             int(persist), float(dt)
-        self.min_points, self.what = int(min_points), what
+        channels = channels or {"keypoints": (MIN_KEYPOINTS, "every keypoint")}
+        self.channels = {k: _Channel(*v) for k, v in channels.items()}
         self.offset = np.zeros(2)
         self.onset: int | None = None   # frame the current displacement appeared
-        self._history: list[tuple[int, dict]] = []  # last two frames: {name: (pixel, sigma)}
-        self.last_jump: dict | None = None  # the figures of the last jump found (for the log)
-        self._jitter: list[float] = []  # recent |A| / ||w||: position jitter samples, pixels
+        self.seen_by: str | None = None  # the channel that saw it
+        self.last_jump: dict | None = None  # the figures of the last event (for the log)
         self._unconfirmed: np.ndarray | None = None  # the onset's step, until the next test
 
     @property
     def displaced(self) -> bool:
         return self.onset is not None
 
-    def observe(self, frame: int, keypoints, px_per_m: float) -> str | None:
-        """Take frame ``frame``'s keypoints (``KeypointMatch`` list, possibly empty);
-        return what happened to the view: ``None`` (nothing), ``"jumped"``, ``"returned"``,
-        ``"moved"`` (held for ``persist`` frames: taken as the new view)."""
-        now = {m.name: (np.asarray(m.pixel, float) - self.offset, float(m.sigma_px))
-               for m in keypoints}
+    def observe(self, frame: int, points, px_per_m: float, channel: str = "keypoints"
+                ) -> str | None:
+        """Take frame ``frame``'s points of ``channel`` (objects with ``name``, ``pixel``,
+        ``sigma_px``, e.g. ``KeypointMatch``; possibly none); return what happened to the
+        view: ``None`` (nothing), ``"jumped"``, ``"returned"``, ``"not a step"`` (the frame
+        after a jump shows the points' velocity changed, not their positions: a body's impact;
+        the jump is forgotten), ``"moved"`` (held for ``persist`` frames: taken as the new
+        view)."""
+        ch = self.channels[channel]
+
+        def corrected():
+            return {m.name: (np.asarray(m.pixel, float) - self.offset, float(m.sigma_px))
+                    for m in points}
+
+        now = corrected()
         event = None
         if self.displaced and frame - self.onset >= self.persist:
             self.last_jump = {"frame": self.onset, "offset": self.offset.copy()}
-            self._forget()
-            now = {m.name: (np.asarray(m.pixel, float), float(m.sigma_px)) for m in keypoints}
+            self._forget(clear=True)
+            now = corrected()
             event = "moved"
-        elif len(self._history) == 2:
-            event = self._test(frame, now, px_per_m)
+        elif len(ch.history) == 2:
+            before = self.offset.copy()
+            event = self._test(ch, frame, now, px_per_m)
             if event is not None:
-                now = {m.name: (np.asarray(m.pixel, float) - self.offset, float(m.sigma_px))
-                       for m in keypoints}
-        if len(now) >= self.min_points:
-            self._history = (self._history + [(frame, now)])[-2:]
+                self._shift_others(ch, frame, self.offset - before)
+                now = corrected()
+        if len(now) >= ch.min_points:
+            ch.history = (ch.history + [(frame, now)])[-2:]
         return event
 
-    def _test(self, c: int, zc: dict, px_per_m: float) -> str | None:
-        (a, za), (b, zb) = self._history
+    def _test(self, ch: _Channel, c: int, zc: dict, px_per_m: float) -> str | None:
+        (a, za), (b, zb) = ch.history
         names = [n for n in zc if n in za and n in zb]
-        if len(names) < self.min_points or not (np.isfinite(px_per_m) and px_per_m > 0):
+        if len(names) < ch.min_points or not (np.isfinite(px_per_m) and px_per_m > 0):
             return None
         h1, h2 = b - a, c - b
         wa, wb, wc = 2 / (h1 * (h1 + h2)), -2 / (h1 * h2), 2 / (h2 * (h1 + h2))
         A = np.array([wa * za[n][0] + wb * zb[n][0] + wc * zc[n][0] for n in names])
         wn = np.sqrt(wa ** 2 + wb ** 2 + wc ** 2)
         mag = np.linalg.norm(A, axis=1)
-        sig = wn * (np.full(len(names), self.jitter_px()) if len(self._jitter) >= MIN_JITTER_SAMPLES
+        sig = wn * (np.full(len(names), ch.jitter_px()) if len(ch.jitter) >= MIN_JITTER_SAMPLES
                     else np.array([zc[n][1] for n in names]))
         bound = self.accel * self.dt ** 2 * px_per_m + self.sigmas * sig
         step = np.median(A, axis=0) * h2 * (h1 + h2) / 2  # the step at c that explains A
+        figures = {"frame": c, "accel": mag, "bound": bound, "mm_per_px": 1000 / px_per_m,
+                   "what": ch.what}
         if self.displaced and np.linalg.norm(step + self.offset) < np.linalg.norm(step):
-            self.last_jump = {"frame": c, "offset": -self.offset.copy(),
-                              "accel": np.linalg.norm(A, axis=1), "bound": bound}
-            self._forget(keep_history=True)
+            self.last_jump = {**figures, "offset": -self.offset.copy()}
+            self._forget()
             return "returned"
         if self._unconfirmed is not None:
             first = self._unconfirmed
             self._unconfirmed = None
             if np.linalg.norm(step - first) < np.linalg.norm(step):
-                # the corrected positions go on moving away as much again: the keypoints'
+                # the corrected positions go on moving away as much again: the points'
                 # velocity changed (a ramp, an impact), their positions did not step
-                self.last_jump = {"frame": self.onset, "offset": first}
-                self._forget()
+                self.last_jump = {**figures, "frame": self.onset, "offset": first}
+                self._forget(clear=True)
                 return "not a step"
         if not np.all(mag > bound):
-            self._jitter = (self._jitter + list(mag / wn))[-JITTER_SAMPLES:]
-        if np.all(mag > bound):
-            self.offset = self.offset + step
-            if self.onset is None:
-                self.onset = c
-                self._unconfirmed = step.copy()
-            self.last_jump = {"frame": c, "offset": step, "mm_per_px": 1000 / px_per_m,
-                              "accel": np.linalg.norm(A, axis=1), "bound": bound}
-            if np.linalg.norm(self.offset) < np.min(bound):  # jumped back some other way
-                self._forget(keep_history=True)
-                return "returned"
-            return "jumped"
-        return None
+            ch.jitter = (ch.jitter + list(mag / wn))[-JITTER_SAMPLES:]
+            return None
+        self.offset = self.offset + step
+        if self.onset is None:
+            self.onset, self.seen_by = c, ch.what
+            self._unconfirmed = step.copy()
+        self.last_jump = {**figures, "offset": step}
+        if np.linalg.norm(self.offset) < np.min(bound):  # jumped back some other way
+            self._forget()
+            return "returned"
+        return "jumped"
 
-    def jitter_px(self) -> float:
-        """The detector's frame-to-frame jitter per image coordinate, pixels (the recent
-        samples' median over the Rayleigh median's sqrt(2 ln 2))."""
-        return max(MIN_JITTER_PX, float(np.median(self._jitter)) / np.sqrt(2 * np.log(2)))
+    def _shift_others(self, ch: _Channel, frame: int, delta: np.ndarray) -> None:
+        """The displacement changed by ``delta`` at ``frame``: another channel's entry of
+        this frame (stored corrected by the old displacement) is corrected by the new one."""
+        if not np.any(delta):
+            return
+        for other in self.channels.values():
+            if other is not ch and other.history and other.history[-1][0] == frame:
+                f, z = other.history[-1]
+                other.history[-1] = (f, {n: (p - delta, s) for n, (p, s) in z.items()})
 
-    def _forget(self, keep_history: bool = False) -> None:
+    def jitter_px(self, channel: str = "keypoints") -> float:
+        """The jitter of ``channel``'s points per image coordinate, pixels."""
+        return self.channels[channel].jitter_px()
+
+    def _forget(self, clear: bool = False) -> None:
+        """No displacement any more; ``clear``: the channels' histories (corrected by a
+        displacement that was not one, or of the view before it moved) are dropped."""
         self.offset = np.zeros(2)
-        self.onset = None
+        self.onset = self.seen_by = None
         self._unconfirmed = None
-        if not keep_history:
-            self._history = []
+        if clear:
+            for ch in self.channels.values():
+                ch.history = []
 
     def reason(self, frame: int, px_per_m: float) -> str:
         """Why a frame of a displaced view is not measured."""
         o = self.offset
         mm = 1000 * np.linalg.norm(o) / px_per_m if px_per_m > 0 else float("nan")
         return (f"the view is displaced by ({o[0]:+.0f}, {o[1]:+.0f}) px since frame "
-                f"{self.onset} ({self.what}, ~{mm:.0f} mm in "
+                f"{self.onset} ({self.seen_by} jumped at once, ~{mm:.0f} mm in "
                 f"{1000 * self.dt:.0f} ms: more than a body's "
                 f"{self.accel / 9.81:.0f} g; a knocked camera): not a measurement")
 
     # checkpoints ---------------------------------------------------------------------------
     def state(self) -> dict:
-        return {"offset": self.offset.tolist(), "onset": self.onset,
-                "jitter": list(map(float, self._jitter)),
+        return {"offset": self.offset.tolist(), "onset": self.onset, "seen_by": self.seen_by,
                 "unconfirmed": None if self._unconfirmed is None else self._unconfirmed.tolist(),
-                "history": [(f, {n: (p.tolist(), s) for n, (p, s) in z.items()})
-                            for f, z in self._history]}
+                "channels": {k: {"jitter": list(map(float, ch.jitter)),
+                                 "history": [(f, {n: (p.tolist(), s) for n, (p, s) in z.items()})
+                                             for f, z in ch.history]}
+                             for k, ch in self.channels.items()}}
 
     def load_state(self, d: dict | None) -> None:
         d = d or {}
         self.offset = np.asarray(d.get("offset", [0.0, 0.0]), float)
         self.onset = None if d.get("onset") is None else int(d["onset"])
-        self._jitter = [float(x) for x in d.get("jitter", [])]
+        self.seen_by = d.get("seen_by")
         u = d.get("unconfirmed")
         self._unconfirmed = None if u is None else np.asarray(u, float)
-        self._history = [(int(f), {n: (np.asarray(p, float), float(s)) for n, (p, s) in
-                                   dict(z).items()}) for f, z in d.get("history", [])]
+        for k, ch in self.channels.items():
+            c = dict(d.get("channels", {})).get(k, {})
+            ch.jitter = [float(x) for x in c.get("jitter", [])]
+            ch.history = [(int(f), {n: (np.asarray(p, float), float(s)) for n, (p, s) in
+                                    dict(z).items()}) for f, z in c.get("history", [])]
