@@ -1,10 +1,11 @@
 """A knocked camera told from a moving body: the keypoints' apparent acceleration.
 
-The tracker runs two watches of this kind: one on the detected keypoints (each frame, before
-anything is matched), one on the origins of the model's parts at the frame's own measurement
-(the gated localisation of points and limbs: a few tenths of a pixel, against the keypoints'
-pixel of jitter; it sees smaller knocks, as long as the points and limbs are found at the
-knocked frame, i.e. within their search windows).
+The tracker feeds one watch (one displacement of the view) from two channels: the detected
+keypoints (each frame, before anything is matched) and the origins of the model's parts at the
+frame's own measurement (the gated localisation of points and limbs: a few tenths of a pixel,
+against the keypoints' pixel of jitter; it sees smaller knocks, as long as the points and limbs
+are found at the knocked frame, i.e. within their search windows). Either may see a jump, and
+either its return.
 
 A camera knocked for a few frames moves the whole image: every detected keypoint jumps by the
 same image vector at once, and back when the view returns. A body cannot do that: between
