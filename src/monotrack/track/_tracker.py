@@ -69,6 +69,7 @@ from monotrack.track._modalities import (
     SilhouetteModality,
     default_keypoint_map,
 )
+from monotrack.track._viewwatch import ViewWatch
 
 __all__ = ["FrameResult", "Tracker", "TrackerConfig", "TrackedSurfacePoint"]
 
@@ -264,15 +265,34 @@ class TrackerConfig:
     required_dofs : tuple of str
         The DOFs a frame must measure to be ``tracked`` (default the knee's flexion: what three
         keypoints see; its internal rotation and varus-valgus are weakly observed from one
-        view and only reported); a lower body's default is both knees' flexion
-        (``knee_flexion_r``, ``knee_flexion_l``). A model without any of them requires all its
-        DOFs.
+        view and only reported); a lower body's default is the near leg's knee flexion
+        (``knee_flexion_r`` or ``_l``, chosen at the first frame). A model without any of them
+        requires all its DOFs.
     measured_parts : "auto", "all" or tuple of str
         The parts whose texture points and limbs are matched. ``"auto"``: every part, except
         for a lower body (parts suffixed ``_r`` / ``_l``), the pelvis and the leg nearer the
         camera at the first frame: the far leg, behind the near one and the bicycle, is an
         occluder in the Z-buffer, its DOFs held at their last value inside their limits and
         reported as not measured (docs/tracker.md, "A lower body").
+    watch_view : bool
+        Tell a knocked camera from a moving body (:class:`monotrack.track._viewwatch.ViewWatch`,
+        with a detector's keypoints): a frame where every keypoint's apparent acceleration is
+        beyond :attr:`view_jump_accel` (plus :attr:`view_jump_sigmas` of noise) displaced the
+        view; until it returns, or for :attr:`view_jump_persist_s`, no frame is a measurement
+        (status ``predicted`` / ``lost``, the reason in the log). The same test runs on the
+        parts' origins at each frame's own measurement (points and limbs), which sees knocks
+        of a few pixels, with or without a detector (docs/tracker.md, "A knocked camera").
+    view_jump_accel : float
+        The largest apparent acceleration of the least-accelerating keypoint a body makes,
+        m/s² (at the body's depth): 30, about 3 g — the hip, whose acceleration is the
+        pelvis's, stays below that even in running; a 20 px knock at 2 m and 60 fps is ~300.
+    view_jump_sigmas : float
+        ... plus this many sigmas of the detector's frame-to-frame jitter (estimated from the
+        keypoints' own recent second differences; until there are enough, the keypoints'
+        sigmas), propagated through the second difference.
+    view_jump_persist_s : float
+        A view displaced for this long (seconds) is a camera that moved for good: the tracker
+        re-acquires in it (its poses are then in the moved camera's frame).
     skip_repeated_frames : bool
         A frame whose pixels equal the previous frame's (a frozen camera, a duplicated frame
         of a variable-frame-rate video) measures nothing: it is ``predicted`` (the body moved,
@@ -335,6 +355,10 @@ class TrackerConfig:
     max_dof_sigma_deg: float = 20.0
     required_dofs: tuple[str, ...] = ("knee_flexion",)
     measured_parts: str | tuple[str, ...] = "auto"
+    watch_view: bool = True
+    view_jump_accel: float = 30.0
+    view_jump_sigmas: float = 2.5
+    view_jump_persist_s: float = 0.5
     skip_repeated_frames: bool = True
     seed: int = 0
 
@@ -349,7 +373,8 @@ class TrackerConfig:
                      "sigma_px", "reinit_search_factor", "keypoint_sigma_rel",
                      "keypoint_min_sigma_px", "keypoint_agree_sigmas", "mask_band_px", "mask_sigma_px",
                      "keypoint_tilt_sigma", "reinit_rotation_sigma",
-                     "max_innovation", "max_position_sigma_m", "max_dof_sigma_deg"):
+                     "max_innovation", "max_position_sigma_m", "max_dof_sigma_deg",
+                     "view_jump_accel", "view_jump_sigmas", "view_jump_persist_s"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
                 raise InputError(f"expected a positive number, got {v!r}", field=name)
@@ -388,7 +413,8 @@ class TrackerConfig:
             if getattr(self, name) not in allowed:
                 raise InputError(f"expected one of {', '.join(allowed)}, got "
                                  f"{getattr(self, name)!r}", field=name)
-        for name in ("limb_outline_correction", "keypoint_tilts", "reinit_keeps_uncertainty"):
+        for name in ("limb_outline_correction", "keypoint_tilts", "reinit_keeps_uncertainty",
+                     "watch_view"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise InputError(f"expected True or False, got {getattr(self, name)!r}",
                                  field=name)
@@ -475,6 +501,15 @@ def _point_from_data(d) -> TrackedSurfacePoint:
 
 
 @dataclass
+class _Observed:
+    """A point of the measured leg given to a view watch (as a keypoint would be)."""
+
+    name: str
+    pixel: np.ndarray
+    sigma_px: float
+
+
+@dataclass
 class _Pending:
     """A point chosen during a renewal, made (patch, back-projection) with the others after."""
 
@@ -556,6 +591,15 @@ class Tracker:
         self._rendered: tuple | None = None
         self._previous_image: str | None = None  # digest of the last frame's pixels
         self._ambiguous: str | None = None  # why initialize()'s registrations disagree
+        # the displaced view, seen by the detected keypoints and by the parts' origins at each
+        # frame's own measurement (points and limbs: tenths of a pixel where the keypoints
+        # jitter by one)
+        self.view = ViewWatch(c.view_jump_accel, c.view_jump_sigmas,
+                              max(1, int(round(c.view_jump_persist_s * self.fps))), 1.0 / self.fps,
+                              channels={"keypoints": (3, "every keypoint"),
+                                        "parts": (min(3, len(model.part_names)),
+                                                  "every part of the measured leg")})
+        self._view_seen: int | None = None  # the last frame the view watch took
         kmap = default_keypoint_map(model, c.side) if keypoint_map is None else keypoint_map
         self.keypoints = (KeypointModality(model, camera, kmap, KeypointSettings.from_config(c))
                           if kmap else None)
@@ -1098,6 +1142,8 @@ class Tracker:
         mask = self._use_detection(detection)
         kp = self.keypoints.matches(detection) if self.keypoints is not None else []
         kp_factors = self.keypoints.factors(kp, X(frame), Q(frame)) if kp else []
+        if self._view_seen != frame:  # the sequence's first frame (a re-initialisation's was)
+            self._watch_view(frame, kp, cam_T_model)
         starts = [(cam_T_model, np.asarray(dofs, float))] + [
             (p, np.asarray(q, float)) for p, q in alternatives]
         tries = []
@@ -1320,8 +1366,9 @@ class Tracker:
                                                "or duplicated frame): not a measurement")
         mask = self._use_detection(detection)
         kp = self.keypoints.matches(detection) if self.keypoints is not None else []
+        self._watch_view(frame, kp, pred.pose)
         centre = pred
-        if kp:
+        if kp and not self.view.displaced:  # no re-initialisation on a displaced view
             if frame - self._last_good >= c.reinit_after:
                 r = self._reinitialize(frame, image, t0, detection, kp)
                 if r is not None:
@@ -1365,6 +1412,9 @@ class Tracker:
             self.log.append(f"frame {frame}: points and limbs disagree with the keypoints; "
                             "not used")
             quality_ok = False
+        if self._watch_parts(frame, loc if quality_ok else None, pred.pose):
+            # matched all the same, so that the parts see the view return
+            return self._unmeasured(frame, t0, self.view.reason(frame, self._px_per_m(pred.pose)))
         factors = []
         if quality_ok:
             try:
@@ -1417,6 +1467,63 @@ class Tracker:
                            tracks, kp if chosen is not None else [],
                            "" if status == "tracked" else (verdict[-1] if verdict else
                                                            "too few consistent matches"))
+
+    def _px_per_m(self, pose: gtsam.Pose3) -> float:
+        """Pixels per metre at the root's depth (``fx / Z``; NaN behind the camera)."""
+        z = float(np.asarray(pose.translation())[2])
+        return self.camera.fx / z if z > 0 else float("nan")
+
+    def _watch_view(self, frame: int, kp, pose: gtsam.Pose3) -> bool:
+        """Give this frame's keypoints to the view watch (:attr:`TrackerConfig.watch_view`);
+        log what happened to the view; whether the view is displaced (not a measurement)."""
+        self._view_seen = frame
+        if not self.config.watch_view:
+            return False
+        return self._view_event(frame, self.view.observe(frame, kp, self._px_per_m(pose),
+                                                         "keypoints"))
+
+    def _view_event(self, frame: int, event: str | None) -> bool:
+        """Log a view watch's event; whether the view is displaced."""
+        j = self.view.last_jump
+        who = j.get("what", "") if j else ""
+        if event == "jumped":
+            o = j["offset"]
+            self.log.append(
+                f"frame {frame}: the view jumped by ({o[0]:+.1f}, {o[1]:+.1f}) px: {who}'s "
+                f"apparent acceleration ({', '.join(f'{a:.1f}' for a in j['accel'])}"
+                f" px/frame²) beyond a body's ({', '.join(f'{b:.1f}' for b in j['bound'])}: "
+                f"{self.config.view_jump_accel:g} m/s² at {j['mm_per_px']:.2f} mm/px plus "
+                f"{self.config.view_jump_sigmas:g} sigmas); a knocked camera, not a body move")
+        elif event == "returned":
+            self.log.append(f"frame {frame}: the view returned (a jump of "
+                            f"({j['offset'][0]:+.1f}, {j['offset'][1]:+.1f}) px back, seen by "
+                            f"{who})")
+        elif event == "not a step":
+            self.log.append(f"frame {frame}: the jump of frame {j['frame']} goes on as a change of "
+                            f"{who}'s velocity, not a step of the view: not a knocked camera")
+        elif event == "moved":
+            o = j["offset"]
+            self.log.append(
+                f"frame {frame}: the view has stayed displaced by ({o[0]:+.0f}, {o[1]:+.0f}) px "
+                f"since frame {j['frame']}: taken as a camera that moved for good; the tracker "
+                "re-acquires in the new view (poses from here on are in the moved camera's "
+                "frame, not the calibrated one's)")
+        return self.view.displaced
+
+    def _watch_parts(self, frame: int, loc, pose: gtsam.Pose3) -> bool:
+        """Give the view watch of the parts this frame's measured pose (the gated
+        localisation ``loc``, or None); log what happened; whether the view is displaced."""
+        if not self.config.watch_view:
+            return False
+        obs = []
+        if loc is not None:
+            kin = self.model.kinematics(loc.cam_T_model, loc.dofs)
+            pix, ok = self.camera.project(np.asarray(kin.cam_T_parts)[:, :3, 3])
+            # the measured parts only: a lower body's far leg is held, not seen
+            obs = [_Observed(self.model.part_names[i], pix[i], self.config.sigma_px)
+                   for i in self._measured if ok[i]]
+        return self._view_event(frame, self.view.observe(frame, obs, self._px_per_m(pose),
+                                                         "parts"))
 
     def _unmeasured(self, frame: int, t0: float, reason: str) -> FrameResult:
         """A frame that measures nothing: the prediction, ``predicted`` or ``lost``."""
@@ -1600,7 +1707,8 @@ class Tracker:
                 "keypoints": None if self.keypoints is None else self.keypoints.state(),
                 "previous_image": self._previous_image,
                 "required": [self.model.dof_names[i] for i in self._required],
-                "measured": [self.model.part_names[i] for i in self._measured]}
+                "measured": [self.model.part_names[i] for i in self._measured],
+                "view": self.view.state()}
 
     def load_state_dict(self, d: dict) -> None:
         """Continue from :meth:`state_dict` (the same model, camera and config)."""
@@ -1638,3 +1746,5 @@ class Tracker:
             self._measured = [self.model.part_index(n) for n in d.get("measured", [])] or \
                 self._measured
             self._set_held()
+        self.view.load_state(d.get("view"))
+        self._view_seen = int(d["frame"])
