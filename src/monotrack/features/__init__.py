@@ -16,7 +16,13 @@ from monotrack.features._limbs import (
     segment_normals,
     visible_edges,
 )
-from monotrack.features._pointlist import PointList, RenewalReport, TrackedPoint, select_texture_points
+from monotrack.features._pointlist import (
+    PointList,
+    RenewalReport,
+    TrackedPoint,
+    select_texture_points,
+    texture_quality_level,
+)
 from monotrack.features._points import (
     PointMatches,
     affine_from_rotation,
@@ -64,6 +70,7 @@ __all__ = [
     "register_step_edges",
     "segment_normals",
     "select_texture_points",
+    "texture_quality_level",
     "track_limb",
     "track_limbs",
     "visible_edges",

@@ -19,12 +19,69 @@ from numpy.typing import ArrayLike
 from monotrack.errors import InputError
 from monotrack.features._validate import check_array, check_image, check_number, check_positive_int
 
-__all__ = ["PointList", "RenewalReport", "TrackedPoint", "select_texture_points"]
+__all__ = ["PointList", "RenewalReport", "TrackedPoint", "select_texture_points",
+           "texture_quality_level"]
+
+
+def texture_quality_level(image: ArrayLike, mask: ArrayLike, quality: float,
+                          block_size: int = 5, inset: int = 0) -> float:
+    """``cv2.goodFeaturesToTrack``'s ``qualityLevel`` that puts its threshold at ``quality``
+    times the strongest corner response found at least ``inset`` pixels inside ``mask``.
+
+    OpenCV's threshold is relative to the strongest response anywhere in the mask. Near the
+    mask's border the structure tensor's window (``block_size`` plus the 3x3 Sobel) can reach
+    past the body's outline: a corner of the *silhouette* against the background, far stronger
+    than the body's texture, then sets the threshold for the whole body (measured on the
+    synthetic cyclist in jeans: one shoe-tip corner at 0.037 against a denim texture whose
+    90th percentile is 0.0012, leaving 39 candidates on the leg instead of hundreds). With
+    ``inset`` the reference is the strongest response whose window lies inside the mask
+    (square erosion, Chebyshev distance: the window is square): the threshold follows the
+    texture, and candidates keep being taken from the whole mask as before.
+
+    Parameters
+    ----------
+    image : array-like, shape (H, W)
+    mask : array-like of bool, shape (H, W)
+        Where corners are looked for (goodFeaturesToTrack's mask).
+    quality : float
+        Threshold relative to the reference response, in (0, 1].
+    block_size : int
+        Structure-tensor window, pixels (as given to goodFeaturesToTrack).
+    inset : int
+        Take the reference at least this many pixels inside the mask; 0: OpenCV's own
+        (``quality`` is returned).
+
+    Returns
+    -------
+    float
+        In [1e-6, 1]: ``quality`` when ``inset`` is 0, the mask holds no pixel that far inside,
+        or the reference is the mask's strongest response anyway.
+    """
+    img = check_image(image)
+    quality = check_number(quality, "quality", 1e-6, 1.0)
+    inset = check_positive_int(inset, "inset", 0)
+    mk = np.asarray(mask).astype(bool)
+    if mk.shape != img.shape:
+        raise InputError(f"expected a mask with the image's shape {img.shape}, got {mk.shape}",
+                         field="mask")
+    if inset == 0 or not mk.any():
+        return quality
+    inner = cv2.erode(mk.astype(np.uint8), np.ones((2 * inset + 1, 2 * inset + 1), np.uint8),
+                      borderType=cv2.BORDER_CONSTANT, borderValue=0).astype(bool)
+    if not inner.any():
+        return quality
+    eig = cv2.cornerMinEigenVal(img, block_size)
+    top = float(eig[mk].max())
+    ref = float(eig[inner].max())
+    if not (top > 0 and ref > 0):
+        return quality
+    return float(np.clip(quality * ref / top, 1e-6, 1.0))
 
 
 def select_texture_points(image: ArrayLike, mask: ArrayLike | None, n: int, min_distance: float,
                           rng: np.random.Generator, *, quality: float = 0.05, block_size: int = 5,
-                          margin: int = 0, exclude: ArrayLike | None = None) -> np.ndarray:
+                          margin: int = 0, exclude: ArrayLike | None = None,
+                          reference_inset: int = 0) -> np.ndarray:
     """Well-spread textured pixels inside a mask.
 
     Candidates are the local maxima of the minimum eigenvalue of the structure tensor
@@ -56,6 +113,9 @@ def select_texture_points(image: ArrayLike, mask: ArrayLike | None, n: int, min_
         inside the body).
     exclude : array-like, shape (k, 2), optional
         Existing points (u, v) to keep away from.
+    reference_inset : int
+        Take the strongest response that ``quality`` is relative to at least this many pixels
+        inside the (eroded) mask (:func:`texture_quality_level`); 0: anywhere in it.
 
     Returns
     -------
@@ -84,6 +144,8 @@ def select_texture_points(image: ArrayLike, mask: ArrayLike | None, n: int, min_
     ex = np.zeros((0, 2)) if exclude is None else check_array(exclude, (-1, 2), "exclude")
     if n == 0 or not m8.any():
         return np.zeros((0, 2))
+    if reference_inset:
+        quality = texture_quality_level(img, m8 > 0, quality, block_size, reference_inset)
     corners = cv2.goodFeaturesToTrack(img, maxCorners=0, qualityLevel=quality, minDistance=1,
                                       mask=m8, blockSize=block_size)
     if corners is None:

@@ -45,6 +45,7 @@ from monotrack.features import (
     local_affine,
     match_points,
     select_texture_points,
+    texture_quality_level,
 )
 from monotrack.model import ArticulatedModel
 from monotrack.render import render
@@ -107,6 +108,12 @@ class TrackerConfig:
     point_margin_px : int
         Points are taken at least this far inside the body's silhouette, pixels (their patches
         may overlap the background: its edge moves with the body too).
+    texture_reference_inset : int
+        Texture candidates (Shi-Tomasi) must reach 5 % of the strongest corner response found
+        at least this many pixels inside that region, pixels (0: anywhere in it, OpenCV's
+        rule). Nearer its border the 5x5 structure tensor reaches the outline: a silhouette
+        corner set the threshold for the whole body and left denim with a few dozen candidates
+        (docs/tracker.md, "Clothing"). 4: the window's reach (3) plus one pixel.
     limb_segment_px : float
         Length of the merged limb segments, pixels.
     limb_min_px : float
@@ -290,6 +297,7 @@ class TrackerConfig:
     min_point_distance: float = 10.0
     renew_radius: float = 20.0
     point_margin_px: int = 3
+    texture_reference_inset: int = 4
     limb_segment_px: float = 30.0
     limb_min_px: float = 10.0
     limb_max_deviation_px: float = 0.25
@@ -353,6 +361,10 @@ class TrackerConfig:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
                 raise InputError(f"expected a positive number, got {v!r}", field=name)
+        v = self.texture_reference_inset
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+            raise InputError(f"expected a whole number >= 0, got {v!r}",
+                             field="texture_reference_inset")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
                 or self.seed < 0:
             raise InputError(f"expected a whole number >= 0, got {self.seed!r}", field="seed")
@@ -794,7 +806,8 @@ class Tracker:
     def _select(self, image, rendering, n: int, exclude=None) -> np.ndarray:
         """``n`` well-spread textured pixels on the body (away from ``exclude``)."""
         return select_texture_points(image, self._texture_mask(rendering), n,
-                                     self.config.min_point_distance, self.rng, exclude=exclude)
+                                     self.config.min_point_distance, self.rng, exclude=exclude,
+                                     reference_inset=self.config.texture_reference_inset)
 
     def _renew(self, frame: int, image: np.ndarray, rendering) -> None:
         """LIFO renewal of the point list at the estimate of ``frame`` (docs/method.md §3.1)."""
@@ -807,7 +820,9 @@ class Tracker:
         if rows.size:  # search the body's bounding box only
             r0, r1 = max(rows[0] - 4, 0), rows[-1] + 5
             c0, c1 = max(cols[0] - 4, 0), cols[-1] + 5
-            corners = cv2.goodFeaturesToTrack(image[r0:r1, c0:c1], 4000, 0.05, 3.0,
+            quality = texture_quality_level(image[r0:r1, c0:c1], mask[r0:r1, c0:c1], 0.05, 5,
+                                            c.texture_reference_inset)
+            corners = cv2.goodFeaturesToTrack(image[r0:r1, c0:c1], 4000, quality, 3.0,
                                               mask=mask[r0:r1, c0:c1].astype(np.uint8),
                                               blockSize=5)
             if corners is not None:
