@@ -107,6 +107,9 @@ TOL = {
     # origin, metres
     "init_bend_deg": 2.0,
     "init_root_m": 0.010,
+    # tracker, cyclist (issue 15's targets): near-leg knee and hip flexion RMSE, degrees
+    "cyclist_knee_flexion_deg": 1.0,
+    "cyclist_hip_flexion_deg": 2.0,
 }
 
 

@@ -1227,6 +1227,75 @@ class Tracker:
                 return False
         return True
 
+    def _measures_required(self, frame: int, matches, others, state: FrameState,
+                           why: list[str]) -> bool:
+        """Whether this frame's own matches observe the required DOFs, even without any one of
+        them.
+
+        The posterior sigmas :meth:`_informed` reads include the motion model and the one-sided
+        limit priors: a frame whose matches miss the segment a required DOF moves (a shank with
+        no limb left on skin in front of the bicycle) still inherits a few degrees from the
+        prediction, and a DOF pinned at its limit looks known to the limit prior's sigma; a pose
+        drifting 60 deg off was reported ``tracked`` (docs/tracker.md, "Clothing"). Here the
+        measurement factors alone (``matches``: the frame factor of the texture points and
+        limbs; ``others``: the keypoints; no motion model, no hold), with the DOF limits as uniform priors (variance width² / 12: what is known
+        without a measurement) and a flat prior on the root pose (1 rad, 1 m), give each
+        required DOF's sigma; and again with each point or limb left out in turn (a match that
+        alone carries a DOF cannot be checked by the others: one wrong limb would be the
+        answer). Above :attr:`TrackerConfig.max_dof_sigma_deg` the frame is not ``tracked``.
+        """
+        c = self.config
+        k = self.model.n_dofs
+        factors = list(matches) + list(others)
+        if not k or not len(self._required) or not factors:
+            return True
+        lo, hi = self.model.widened_limits(0.0)
+        width = np.where(np.isfinite(hi - lo), hi - lo, np.pi)
+        values = gtsam.Values()
+        values.insert(X(frame), state.pose)
+        values.insert(Q(frame), np.asarray(state.dofs, float))
+        order = gtsam.Ordering()
+        order.push_back(X(frame))
+        order.push_back(Q(frame))
+        d = 6 + k
+        H = np.diag(np.concatenate([np.ones(6), 12.0 / width ** 2]))
+        rows = None  # the frame factor's whitened rows, 2 per point or limb
+        try:
+            for f in factors:
+                g = gtsam.GaussianFactorGraph()
+                g.push_back(f.linearize(values))
+                A = g.jacobian(order)[0][:, :d]
+                if A.shape[1] < d:  # a factor on the pose only
+                    A = np.pad(A, ((0, 0), (0, d - A.shape[1])))
+                H = H + A.T @ A
+                if matches and f is matches[0]:
+                    rows = A
+        except RuntimeError:
+            why.append("its matches do not determine the required DOFs")
+            return False
+        lim = np.array([np.radians(c.max_dof_sigma_deg) if dd.type == "rotation"
+                        else c.max_dof_sigma_deg / 100.0 for dd in self.model.dofs])
+        req = 6 + self._required
+        worst = np.sqrt(np.maximum(np.diag(np.linalg.inv(H))[req], 0.0))
+        left_out = None
+        if rows is not None and rows.shape[0] >= 4:
+            for j in range(0, rows.shape[0] - 1, 2):
+                a = rows[j:j + 2]
+                try:
+                    sd = np.sqrt(np.maximum(np.diag(np.linalg.inv(H - a.T @ a))[req], 0.0))
+                except np.linalg.LinAlgError:
+                    sd = np.full(len(req), np.inf)
+                if np.any(sd > worst):
+                    worst, left_out = np.maximum(worst, sd), j // 2
+        bad = [n for n, i in enumerate(self._required) if not worst[n] <= lim[i]]
+        if bad:
+            i = int(self._required[bad[0]])
+            why.append(f"its matches measure {self.model.dof_names[i]} to "
+                       f"{self.model.format_dof(i, worst[bad[0]])} only"
+                       + ("" if left_out is None else " without one of them"))
+            return False
+        return True
+
     def _plausible(self, state: FrameState, kp, mask, pred: FrameState | None,
                    why: list[str]) -> bool:
         """Whether an estimate may enter the filter: DOFs inside their (widened) limits,
@@ -1390,8 +1459,12 @@ class Tracker:
             guess = (loc.cam_T_model, loc.dofs) if loc is not None else (centre.pose,
                                                                          centre.dofs)
             candidates.append((factors + kp_factors + held, guess))
+            meas_factors = [(factors, kp_factors)]
+        else:
+            meas_factors = []
         if kp_factors:
             candidates.append((kp_factors + held, (centre.pose, centre.dofs)))
+            meas_factors.append(((), kp_factors))
         verdict: list[str] = []
         state, chosen = self.estimator.add_frame_first_accepted(
             frame, candidates, lambda st: self._plausible(st, kp, mask, pred, verdict))
@@ -1400,7 +1473,9 @@ class Tracker:
         if chosen is not None:
             # measured: the filter keeps it; tracked only if it knows enough (else predicted,
             # with the reason)
-            status = "tracked" if self._informed(state, verdict) else "predicted"
+            status = ("tracked" if self._informed(state, verdict)
+                      and self._measures_required(frame, *meas_factors[chosen], state, verdict)
+                      else "predicted")
             self._last_good = frame
             self._last_good_state = state
             if status != "tracked":

@@ -1,0 +1,112 @@
+"""The lower body on a bicycle in low-texture clothing (docs/tracker.md, "Clothing").
+
+Texture candidates are thresholded against the body's own texture, not against a silhouette
+corner; a frame is ``tracked`` only if its own matches observe the near knee even without any one
+of them.
+"""
+
+from __future__ import annotations
+
+import cv2
+import gtsam
+import numpy as np
+import pytest
+from conftest import TOL
+
+from monotrack import load_camera, load_model
+from monotrack.features import select_texture_points, texture_quality_level
+from monotrack.io import read_init, read_pose_csv
+from monotrack.render import render
+from monotrack.solve import frame_factors
+from monotrack.synth import SynthConfig, write_sequence
+from monotrack.track import Tracker
+
+N_FRAMES = 40
+
+
+@pytest.fixture(scope="module")
+def jeans(tmp_path_factory):
+    d = tmp_path_factory.mktemp("jeans")
+    write_sequence(SynthConfig(scene="cyclist", clothing="jeans", frames=N_FRAMES, fps=60.0,
+                               seed=0, width=320, height=240, output="png"), d, overwrite=True)
+    return d
+
+
+def _truth_pose(truth, k):
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(truth.rvec[k])[0]
+    T[:3, 3] = truth.tvec[k]
+    return gtsam.Pose3(T)
+
+
+def test_quality_level_follows_the_texture_not_a_silhouette_corner():
+    rng = np.random.default_rng(0)
+    img = np.full((120, 160), 235.0)
+    body = np.zeros(img.shape, np.uint8)
+    cv2.fillPoly(body, [np.array([[20, 60], [80, 10], [140, 60], [80, 110]])], 1)
+    # faint texture on a dark body with slanted outlines against a light background
+    tex = cv2.GaussianBlur(rng.normal(0, 6, img.shape), (0, 0), 1.5)
+    img[body > 0] = 60 + tex[body > 0]
+    # the tracker's texture mask: the body eroded by a 3 px disc; along a slanted outline
+    # the 5x5 structure tensor (plus its Sobel) still reaches the background
+    mask = cv2.erode(body, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))).astype(bool)
+    assert texture_quality_level(img, mask, 0.05, 5, 0) == 0.05
+    assert texture_quality_level(img, mask, 0.05, 5, 4) < 0.05
+    n_old = len(select_texture_points(img, mask, 1000, 3.0, np.random.default_rng(1)))
+    n_new = len(select_texture_points(img, mask, 1000, 3.0, np.random.default_rng(1),
+                                      reference_inset=4))
+    assert n_new > 10 * max(n_old, 1)
+    # with no outline in the window's reach the reference is the mask's strongest response
+    inner = cv2.erode(body, np.ones((25, 25), np.uint8)).astype(bool)
+    assert texture_quality_level(img, inner, 0.05, 5, 4) == pytest.approx(0.05, rel=1e-6)
+
+
+def test_jeans_are_tracked_on_the_near_leg(jeans):
+    """Before the candidates' threshold followed the texture, the denim kept a handful of
+    points and the near knee drifted 60 deg off by frame 39, reported tracked."""
+    model = load_model(jeans / "model")
+    camera = load_camera(jeans / "camera.json")
+    init = read_init(jeans / "init.json", model.dof_names)
+    truth = read_pose_csv(jeans / "truth.csv", model.dof_names)
+    frames = [(k, cv2.imread(str(jeans / "frames" / f"{k:05d}.png"), 0))
+              for k in range(N_FRAMES)]
+    results = Tracker(model, camera, 60.0).run(frames, init.cam_T_model, init.dofs)
+    assert all(r.status == "tracked" for r in results)
+    # texture points kept on the denim (before: median 3 matched per frame)
+    assert np.median([r.n_points for r in results[1:]]) >= 6
+    est = np.array([r.state.dofs for r in results])
+    err = np.degrees(est - truth.dofs[:N_FRAMES])
+    rmse = np.sqrt(np.mean(err ** 2, axis=0))
+    assert rmse[model.dof_index("knee_flexion_r")] < TOL["cyclist_knee_flexion_deg"]
+    assert rmse[model.dof_index("hip_flexion_r")] < TOL["cyclist_hip_flexion_deg"]
+
+
+def test_a_frame_that_misses_the_shank_does_not_measure_the_knee(jeans):
+    model = load_model(jeans / "model")
+    camera = load_camera(jeans / "camera.json")
+    truth = read_pose_csv(jeans / "truth.csv", model.dof_names)
+    tr = Tracker(model, camera, 60.0)
+    k = 10
+    pose, q = _truth_pose(truth, k), truth.dofs[k]
+    tr._choose_near_leg(pose, q)
+    img = cv2.imread(str(jeans / "frames" / f"{k:05d}.png"), 0)
+    limbs = tr.limb_matches(img, pose, q)
+    kin = model.kinematics(pose, q)
+    r = render(model, camera, pose, q, kinematics=kin)
+    tr._last_rendering = r
+    state = tr.config.operator_prior(pose, q)
+
+    def verdict(edges):
+        why: list[str] = []
+        f = frame_factors(model, camera, (), edges, gtsam.symbol("x", k), gtsam.symbol("q", k),
+                          tr.config.sigma_px, cam_T_model=pose, dofs=q)
+        return tr._measures_required(k, f, (), state, why), why
+
+    assert verdict(limbs)[0]
+    upper = [m for m in limbs if m.part in ("pelvis", "thigh_r")]
+    ok, why = verdict(upper)
+    assert not ok and "knee_flexion_r" in why[-1]
+    # one shank limb alone carries the knee: left out, nothing measures it
+    one = upper + [next(m for m in limbs if m.part == "shank_r")]
+    ok, why = verdict(one)
+    assert not ok and "without one of them" in why[-1]
