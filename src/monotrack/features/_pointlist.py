@@ -114,8 +114,10 @@ def select_texture_points(image: ArrayLike, mask: ArrayLike | None, n: int, min_
     exclude : array-like, shape (k, 2), optional
         Existing points (u, v) to keep away from.
     reference_inset : int
-        Take the strongest response that ``quality`` is relative to at least this many pixels
-        inside the (eroded) mask (:func:`texture_quality_level`); 0: anywhere in it.
+        When OpenCV's rule leaves fewer than ``2 n`` candidates, take the strongest response
+        that ``quality`` is relative to at least this many pixels inside the (eroded) mask
+        instead (:func:`texture_quality_level`): the outline, not the texture, was starving the
+        selection. 0: never.
 
     Returns
     -------
@@ -144,10 +146,13 @@ def select_texture_points(image: ArrayLike, mask: ArrayLike | None, n: int, min_
     ex = np.zeros((0, 2)) if exclude is None else check_array(exclude, (-1, 2), "exclude")
     if n == 0 or not m8.any():
         return np.zeros((0, 2))
-    if reference_inset:
-        quality = texture_quality_level(img, m8 > 0, quality, block_size, reference_inset)
     corners = cv2.goodFeaturesToTrack(img, maxCorners=0, qualityLevel=quality, minDistance=1,
                                       mask=m8, blockSize=block_size)
+    if reference_inset and (corners is None or len(corners) < 2 * n):
+        q = texture_quality_level(img, m8 > 0, quality, block_size, reference_inset)
+        if q < quality:
+            corners = cv2.goodFeaturesToTrack(img, maxCorners=0, qualityLevel=q, minDistance=1,
+                                              mask=m8, blockSize=block_size)
     if corners is None:
         return np.zeros((0, 2))
     cand = corners.reshape(-1, 2).astype(float)

@@ -344,6 +344,8 @@ class LimbModality:
         self._mask_image_cache: tuple | None = None
         #: indices of the parts whose limbs are matched (None: all; the others occlude only)
         self.parts: set[int] | None = None
+        #: per part index, how many limb segments the last :meth:`matches` looked for
+        self.looked_for: dict[int, int] = {}
 
     def matches(self, image: np.ndarray, kin, depth: np.ndarray | None,
                 widen: float = 1.0, mask: np.ndarray | None = None
@@ -385,6 +387,7 @@ class LimbModality:
             ends += list(zip(segs.vertex_a[inside], segs.vertex_b[inside]))
             if c.limb_outline_correction:
                 offsets.append(segs.outline_offsets(c.limb_samples)[inside])
+        self.looked_for = {i: owner.count(i) for i in set(owner)}
         if not owner:
             return [], 0
         polarity = c.limb_polarity

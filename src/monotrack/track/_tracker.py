@@ -109,10 +109,11 @@ class TrackerConfig:
         Points are taken at least this far inside the body's silhouette, pixels (their patches
         may overlap the background: its edge moves with the body too).
     texture_reference_inset : int
-        Texture candidates (Shi-Tomasi) must reach 5 % of the strongest corner response found
-        at least this many pixels inside that region, pixels (0: anywhere in it, OpenCV's
-        rule). Nearer its border the 5x5 structure tensor reaches the outline: a silhouette
-        corner set the threshold for the whole body and left denim with a few dozen candidates
+        Texture candidates (Shi-Tomasi) must reach 5 % of the strongest corner response in
+        the body's mask (OpenCV's rule); when that leaves fewer than ``2 n_points``, 5 % of the
+        strongest found at least this many pixels inside it instead (0: never). Nearer its
+        border the 5x5 structure tensor reaches the outline: a silhouette corner set the
+        threshold for the whole body and left denim with a few dozen candidates
         (docs/tracker.md, "Clothing"). 4: the window's reach (3) plus one pixel.
     limb_segment_px : float
         Length of the merged limb segments, pixels.
@@ -568,6 +569,7 @@ class Tracker:
         self._rendered: tuple | None = None
         self._previous_image: str | None = None  # digest of the last frame's pixels
         self._ambiguous: str | None = None  # why initialize()'s registrations disagree
+        self._points_looked_for: dict[int, int] = {}  # per part, points searched this frame
         kmap = default_keypoint_map(model, c.side) if keypoint_map is None else keypoint_map
         self.keypoints = (KeypointModality(model, camera, kmap, KeypointSettings.from_config(c))
                           if kmap else None)
@@ -702,6 +704,7 @@ class Tracker:
         ``(point id, born, normal_model)`` (a list parallel to the matches)."""
         c = self.config
         pts: list[TrackedSurfacePoint] = self.points.data if self.points else []
+        self._points_looked_for = {}
         if not pts:
             return [], 0, []
         pids = self.points.ids
@@ -716,6 +719,8 @@ class Tracker:
             pix0, _ = self.camera.project(P0)
             visible &= self._visible_in(self._last_rendering, P0, pix0, part)
         idx = np.flatnonzero(visible)
+        self._points_looked_for = {int(p): int(n) for p, n in
+                                   zip(*np.unique(part[idx], return_counts=True))}
         if idx.size == 0:
             return [], 0, []
         A = local_affine(np.array([pts[i].point_model for i in idx]),
@@ -820,11 +825,18 @@ class Tracker:
         if rows.size:  # search the body's bounding box only
             r0, r1 = max(rows[0] - 4, 0), rows[-1] + 5
             c0, c1 = max(cols[0] - 4, 0), cols[-1] + 5
-            quality = texture_quality_level(image[r0:r1, c0:c1], mask[r0:r1, c0:c1], 0.05, 5,
-                                            c.texture_reference_inset)
-            corners = cv2.goodFeaturesToTrack(image[r0:r1, c0:c1], 4000, quality, 3.0,
+            corners = cv2.goodFeaturesToTrack(image[r0:r1, c0:c1], 4000, 0.05, 3.0,
                                               mask=mask[r0:r1, c0:c1].astype(np.uint8),
                                               blockSize=5)
+            if c.texture_reference_inset and (corners is None
+                                              or len(corners) < 2 * c.n_points):
+                # a silhouette corner set the threshold: take it from the texture inside
+                quality = texture_quality_level(image[r0:r1, c0:c1], mask[r0:r1, c0:c1], 0.05,
+                                                5, c.texture_reference_inset)
+                if quality < 0.05:
+                    corners = cv2.goodFeaturesToTrack(
+                        image[r0:r1, c0:c1], 4000, quality, 3.0,
+                        mask=mask[r0:r1, c0:c1].astype(np.uint8), blockSize=5)
             if corners is not None:
                 cand = corners.reshape(-1, 2).round() + [c0, r0]
         used = np.zeros(len(cand), dtype=bool)
@@ -1227,6 +1239,31 @@ class Tracker:
                 return False
         return True
 
+    def _segments_seen(self, point_matches, edge_matches, looked_for: dict[int, int],
+                       why: list[str]) -> bool:
+        """Whether each segment a required DOF turns (its joint's child: the shank for the
+        knee) was seen: at least :attr:`TrackerConfig.min_match_fraction` of its points and
+        limbs looked for kept as inliers (and some looked for), the frame's own rule applied
+        per segment. On bare skin in front of the bicycle's grey tubes the shank's limbs fail
+        while the thigh's and the foot's hold the frame's total up, and the knee then follows
+        the foot through two unknown ankle DOFs (docs/tracker.md, "Clothing")."""
+        m = self.model
+        parts = {p for p, dofs in enumerate(m.part_dofs) if set(dofs) & set(self._required)}
+        found: dict[int, int] = {}
+        for e in list(point_matches) + list(edge_matches):
+            i = m.part_index(e.part)
+            found[i] = found.get(i, 0) + 1
+        for p in sorted(parts):
+            n = looked_for.get(p, 0) + self._points_looked_for.get(p, 0)
+            if not n:
+                why.append(f"nothing of {m.part_names[p]} in view")
+                return False
+            if found.get(p, 0) < self.config.min_match_fraction * n:
+                why.append(f"{found.get(p, 0)} of the {n} points and limbs of "
+                           f"{m.part_names[p]} found")
+                return False
+        return True
+
     def _measures_required(self, frame: int, matches, others, state: FrameState,
                            why: list[str]) -> bool:
         """Whether this frame's own matches observe the required DOFs, even without any one of
@@ -1423,6 +1460,7 @@ class Tracker:
         pm, n_pt_tried, tracks = self._point_matches(
             image, kin, c.start_search_half if early else c.search_half)
         em, n_limb_tried = self.limbs.matches(image, kin, depth, 2.0 if early else 1.0, mask)
+        looked_for = dict(self.limbs.looked_for)
         n_found = len(pm) + len(em)
         edge_sigmas = self._edge_sigmas(em)   # of every limb found (the gate keeps inliers)
         pm, em, loc, kept = self._gate(pm, em, centre)
@@ -1475,6 +1513,7 @@ class Tracker:
             # with the reason)
             status = ("tracked" if self._informed(state, verdict)
                       and self._measures_required(frame, *meas_factors[chosen], state, verdict)
+                      and (chosen != 0 or self._segments_seen(pm, em, looked_for, verdict))
                       else "predicted")
             self._last_good = frame
             self._last_good_state = state
