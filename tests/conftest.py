@@ -110,6 +110,8 @@ TOL = {
     # tracker, cyclist (issue 15's targets): near-leg knee and hip flexion RMSE, degrees
     "cyclist_knee_flexion_deg": 1.0,
     "cyclist_hip_flexion_deg": 2.0,
+    # tracker, cyclist: no frame reported tracked has its near knee this far off, degrees
+    "cyclist_tracked_knee_max_deg": 5.0,
 }
 
 

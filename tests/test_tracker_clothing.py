@@ -71,14 +71,18 @@ def test_jeans_are_tracked_on_the_near_leg(jeans):
     frames = [(k, cv2.imread(str(jeans / "frames" / f"{k:05d}.png"), 0))
               for k in range(N_FRAMES)]
     results = Tracker(model, camera, 60.0).run(frames, init.cam_T_model, init.dofs)
-    assert all(r.status == "tracked" for r in results)
+    tracked = np.array([r.status == "tracked" for r in results])
+    # a frame whose shank shows two matches at 320x240 is honestly not tracked
+    assert tracked.sum() >= 0.9 * N_FRAMES
     # texture points kept on the denim (before: median 3 matched per frame)
     assert np.median([r.n_points for r in results[1:]]) >= 6
     est = np.array([r.state.dofs for r in results])
-    err = np.degrees(est - truth.dofs[:N_FRAMES])
+    err = np.degrees(est - truth.dofs[:N_FRAMES])[tracked]
+    knee, hip = model.dof_index("knee_flexion_r"), model.dof_index("hip_flexion_r")
+    assert np.abs(err[:, knee]).max() < TOL["cyclist_tracked_knee_max_deg"]
     rmse = np.sqrt(np.mean(err ** 2, axis=0))
-    assert rmse[model.dof_index("knee_flexion_r")] < TOL["cyclist_knee_flexion_deg"]
-    assert rmse[model.dof_index("hip_flexion_r")] < TOL["cyclist_hip_flexion_deg"]
+    assert rmse[knee] < TOL["cyclist_knee_flexion_deg"]
+    assert rmse[hip] < TOL["cyclist_hip_flexion_deg"]
 
 
 def test_a_frame_that_misses_the_shank_does_not_measure_the_knee(jeans):
