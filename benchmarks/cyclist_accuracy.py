@@ -7,7 +7,8 @@
 Each row synthesises a `monotrack synth --scene cyclist` sequence (640x480 lossless frames,
 side view unless said, seed 0 unless said), tracks it with the default TrackerConfig from its
 perturbed init.json (filter mode) and compares it with the truth (`monotrack evaluate`'s
-`evaluate_poses`). The tracker measures the near (right) leg and the pelvis; the far leg is an
+`evaluate_poses`: RMSE over every frame not lost) and gives the worst near-knee error on a
+frame reported ``tracked``. The tracker measures the near (right) leg and the pelvis; the far leg is an
 occluder whose DOFs are held, so its errors are printed apart, as "not measured". A subject
 row draws the cyclist with every segment length times a factor (`--subject-scale`) while the
 tracking model stays the shipped one: the error that a wrong body size causes.
@@ -65,8 +66,15 @@ def run_row(key: str, seconds: float, work: Path) -> dict:
     est = read_pose_csv(out / "poses.csv", model.dof_names)
     ev = evaluate_poses(est, truth, [d.type for d in model.dofs])
     status = {k: int(np.sum(est.extra["status"] == k)) for k in ("tracked", "predicted", "lost")}
+    # the worst near-knee error on a frame reported tracked: a wrong pose must not be tracked
+    _, i_e, i_t = np.intersect1d(est.frame, truth.frame, return_indices=True)
+    knee = model.dof_index("knee_flexion_r")
+    on = est.extra["status"][i_e] == "tracked"
+    err = np.degrees(np.abs(est.dofs[i_e[on], knee] - truth.dofs[i_t[on], knee]))
+    worst = float(err.max()) if err.size else float("nan")
     return {"row": key, "label": label, "frames": frames, "status": status,
             "dofs_rmse_deg": {n: ev["dofs"][n]["rmse_deg"] for n in model.dof_names},
+            "knee_flexion_max_tracked_deg": worst,
             "root_rotation_rmse_deg": ev["root_rotation_rmse_deg"],
             "root_translation_rmse_mm": ev["translation_rmse_mm"],
             "frames_per_second": s["frames_per_second"], "synth_seconds": synth_s}
@@ -74,14 +82,16 @@ def run_row(key: str, seconds: float, work: Path) -> dict:
 
 def table(rows: list[dict]) -> str:
     head = ["sequence", "tracked / predicted / lost", "hip flex", "hip add", "hip rot",
-            "knee flex", "knee int rot", "knee var-val", "ankle flex", "ankle inv",
+            "knee flex", "knee flex worst tracked", "knee int rot", "knee var-val", "ankle flex", "ankle inv",
             "pelvis rot (deg)", "pelvis x / y / z (mm)",
             "far leg hip / knee / ankle flex (not measured)", "frames/s"]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         st, d, t = r["status"], r["dofs_rmse_deg"], r["root_translation_rmse_mm"]
         cells = [r["label"], f"{st['tracked']} / {st['predicted']} / {st['lost']}"]
-        cells += [f"{d[n]:.2f}" for n in NEAR]
+        cells += [f"{d[n]:.2f}" for n in NEAR[:4]]
+        cells += [f"{r['knee_flexion_max_tracked_deg']:.1f}"]
+        cells += [f"{d[n]:.2f}" for n in NEAR[4:]]
         cells += [f"{r['root_rotation_rmse_deg']:.2f}",
                   f"{t['x']:.1f} / {t['y']:.1f} / {t['z']:.1f}",
                   " / ".join(f"{d[n]:.0f}" for n in FAR), f"{r['frames_per_second']:.1f}"]

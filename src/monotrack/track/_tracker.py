@@ -45,6 +45,7 @@ from monotrack.features import (
     local_affine,
     match_points,
     select_texture_points,
+    texture_quality_level,
 )
 from monotrack.model import ArticulatedModel
 from monotrack.render import render
@@ -108,6 +109,13 @@ class TrackerConfig:
     point_margin_px : int
         Points are taken at least this far inside the body's silhouette, pixels (their patches
         may overlap the background: its edge moves with the body too).
+    texture_reference_inset : int
+        Texture candidates (Shi-Tomasi) must reach 5 % of the strongest corner response in
+        the body's mask (OpenCV's rule); when that leaves fewer than ``2 n_points``, 5 % of the
+        strongest found at least this many pixels inside it instead (0: never). Nearer its
+        border the 5x5 structure tensor reaches the outline: a silhouette corner set the
+        threshold for the whole body and left denim with a few dozen candidates
+        (docs/tracker.md, "Clothing"). 4: the window's reach (3) plus one pixel.
     limb_segment_px : float
         Length of the merged limb segments, pixels.
     limb_min_px : float
@@ -310,6 +318,7 @@ class TrackerConfig:
     min_point_distance: float = 10.0
     renew_radius: float = 20.0
     point_margin_px: int = 3
+    texture_reference_inset: int = 4
     limb_segment_px: float = 30.0
     limb_min_px: float = 10.0
     limb_max_deviation_px: float = 0.25
@@ -378,6 +387,10 @@ class TrackerConfig:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
                 raise InputError(f"expected a positive number, got {v!r}", field=name)
+        v = self.texture_reference_inset
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+            raise InputError(f"expected a whole number >= 0, got {v!r}",
+                             field="texture_reference_inset")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
                 or self.seed < 0:
             raise InputError(f"expected a whole number >= 0, got {self.seed!r}", field="seed")
@@ -600,6 +613,7 @@ class Tracker:
                                         "parts": (min(3, len(model.part_names)),
                                                   "every part of the measured leg")})
         self._view_seen: int | None = None  # the last frame the view watch took
+        self._points_looked_for: dict[int, int] = {}  # per part, points searched this frame
         kmap = default_keypoint_map(model, c.side) if keypoint_map is None else keypoint_map
         self.keypoints = (KeypointModality(model, camera, kmap, KeypointSettings.from_config(c))
                           if kmap else None)
@@ -738,6 +752,7 @@ class Tracker:
         ``(point id, born, normal_model)`` (a list parallel to the matches)."""
         c = self.config
         pts: list[TrackedSurfacePoint] = self.points.data if self.points else []
+        self._points_looked_for = {}
         if not pts:
             return [], 0, []
         pids = self.points.ids
@@ -752,6 +767,8 @@ class Tracker:
             pix0, _ = self.camera.project(P0)
             visible &= self._visible_in(self._last_rendering, P0, pix0, part)
         idx = np.flatnonzero(visible)
+        self._points_looked_for = {int(p): int(n) for p, n in
+                                   zip(*np.unique(part[idx], return_counts=True))}
         if idx.size == 0:
             return [], 0, []
         A = local_affine(np.array([pts[i].point_model for i in idx]),
@@ -842,7 +859,8 @@ class Tracker:
     def _select(self, image, rendering, n: int, exclude=None) -> np.ndarray:
         """``n`` well-spread textured pixels on the body (away from ``exclude``)."""
         return select_texture_points(image, self._texture_mask(rendering), n,
-                                     self.config.min_point_distance, self.rng, exclude=exclude)
+                                     self.config.min_point_distance, self.rng, exclude=exclude,
+                                     reference_inset=self.config.texture_reference_inset)
 
     def _renew(self, frame: int, image: np.ndarray, rendering) -> None:
         """LIFO renewal of the point list at the estimate of ``frame`` (docs/method.md §3.1)."""
@@ -858,6 +876,15 @@ class Tracker:
             corners = cv2.goodFeaturesToTrack(image[r0:r1, c0:c1], 4000, 0.05, 3.0,
                                               mask=mask[r0:r1, c0:c1].astype(np.uint8),
                                               blockSize=5)
+            if c.texture_reference_inset and (corners is None
+                                              or len(corners) < 2 * c.n_points):
+                # a silhouette corner set the threshold: take it from the texture inside
+                quality = texture_quality_level(image[r0:r1, c0:c1], mask[r0:r1, c0:c1], 0.05,
+                                                5, c.texture_reference_inset)
+                if quality < 0.05:
+                    corners = cv2.goodFeaturesToTrack(
+                        image[r0:r1, c0:c1], 4000, quality, 3.0,
+                        mask=mask[r0:r1, c0:c1].astype(np.uint8), blockSize=5)
             if corners is not None:
                 cand = corners.reshape(-1, 2).round() + [c0, r0]
         used = np.zeros(len(cand), dtype=bool)
@@ -1262,6 +1289,100 @@ class Tracker:
                 return False
         return True
 
+    def _segments_seen(self, point_matches, edge_matches, looked_for: dict[int, int],
+                       why: list[str]) -> bool:
+        """Whether each segment a required DOF turns (its joint's child: the shank for the
+        knee) was seen: at least :attr:`TrackerConfig.min_match_fraction` of its points and
+        limbs looked for kept as inliers (and some looked for), the frame's own rule applied
+        per segment. On bare skin in front of the bicycle's grey tubes the shank's limbs fail
+        while the thigh's and the foot's hold the frame's total up, and the knee then follows
+        the foot through two unknown ankle DOFs (docs/tracker.md, "Clothing")."""
+        m = self.model
+        parts = {p for p, dofs in enumerate(m.part_dofs) if set(dofs) & set(self._required)}
+        found: dict[int, int] = {}
+        for e in list(point_matches) + list(edge_matches):
+            i = m.part_index(e.part)
+            found[i] = found.get(i, 0) + 1
+        for p in sorted(parts):
+            n = looked_for.get(p, 0) + self._points_looked_for.get(p, 0)
+            if not n:
+                why.append(f"nothing of {m.part_names[p]} in view")
+                return False
+            if found.get(p, 0) < self.config.min_match_fraction * n:
+                why.append(f"{found.get(p, 0)} of the {n} points and limbs of "
+                           f"{m.part_names[p]} found")
+                return False
+        return True
+
+    def _measures_required(self, frame: int, matches, others, state: FrameState,
+                           why: list[str]) -> bool:
+        """Whether this frame's own matches observe the required DOFs, even without any one of
+        them.
+
+        The posterior sigmas :meth:`_informed` reads include the motion model and the one-sided
+        limit priors: a frame whose matches miss the segment a required DOF moves (a shank with
+        no limb left on skin in front of the bicycle) still inherits a few degrees from the
+        prediction, and a DOF pinned at its limit looks known to the limit prior's sigma; a pose
+        drifting 60 deg off was reported ``tracked`` (docs/tracker.md, "Clothing"). Here the
+        measurement factors alone (``matches``: the frame factor of the texture points and
+        limbs; ``others``: the keypoints; no motion model, no hold), with the DOF limits as uniform priors (variance width² / 12: what is known
+        without a measurement) and a flat prior on the root pose (1 rad, 1 m), give each
+        required DOF's sigma; and again with each point or limb left out in turn (a match that
+        alone carries a DOF cannot be checked by the others: one wrong limb would be the
+        answer). Above :attr:`TrackerConfig.max_dof_sigma_deg` the frame is not ``tracked``.
+        """
+        c = self.config
+        k = self.model.n_dofs
+        factors = list(matches) + list(others)
+        if not k or not len(self._required) or not factors:
+            return True
+        lo, hi = self.model.widened_limits(0.0)
+        width = np.where(np.isfinite(hi - lo), hi - lo, np.pi)
+        values = gtsam.Values()
+        values.insert(X(frame), state.pose)
+        values.insert(Q(frame), np.asarray(state.dofs, float))
+        order = gtsam.Ordering()
+        order.push_back(X(frame))
+        order.push_back(Q(frame))
+        d = 6 + k
+        H = np.diag(np.concatenate([np.ones(6), 12.0 / width ** 2]))
+        rows = None  # the frame factor's whitened rows, 2 per point or limb
+        try:
+            for f in factors:
+                g = gtsam.GaussianFactorGraph()
+                g.push_back(f.linearize(values))
+                A = g.jacobian(order)[0][:, :d]
+                if A.shape[1] < d:  # a factor on the pose only
+                    A = np.pad(A, ((0, 0), (0, d - A.shape[1])))
+                H = H + A.T @ A
+                if matches and f is matches[0]:
+                    rows = A
+        except RuntimeError:
+            why.append("its matches do not determine the required DOFs")
+            return False
+        lim = np.array([np.radians(c.max_dof_sigma_deg) if dd.type == "rotation"
+                        else c.max_dof_sigma_deg / 100.0 for dd in self.model.dofs])
+        req = 6 + self._required
+        worst = np.sqrt(np.maximum(np.diag(np.linalg.inv(H))[req], 0.0))
+        left_out = None
+        if rows is not None and rows.shape[0] >= 4:
+            for j in range(0, rows.shape[0] - 1, 2):
+                a = rows[j:j + 2]
+                try:
+                    sd = np.sqrt(np.maximum(np.diag(np.linalg.inv(H - a.T @ a))[req], 0.0))
+                except np.linalg.LinAlgError:
+                    sd = np.full(len(req), np.inf)
+                if np.any(sd > worst):
+                    worst, left_out = np.maximum(worst, sd), j // 2
+        bad = [n for n, i in enumerate(self._required) if not worst[n] <= lim[i]]
+        if bad:
+            i = int(self._required[bad[0]])
+            why.append(f"its matches measure {self.model.dof_names[i]} to "
+                       f"{self.model.format_dof(i, worst[bad[0]])} only"
+                       + ("" if left_out is None else " without one of them"))
+            return False
+        return True
+
     def _plausible(self, state: FrameState, kp, mask, pred: FrameState | None,
                    why: list[str]) -> bool:
         """Whether an estimate may enter the filter: DOFs inside their (widened) limits,
@@ -1390,6 +1511,7 @@ class Tracker:
         pm, n_pt_tried, tracks = self._point_matches(
             image, kin, c.start_search_half if early else c.search_half)
         em, n_limb_tried = self.limbs.matches(image, kin, depth, 2.0 if early else 1.0, mask)
+        looked_for = dict(self.limbs.looked_for)
         n_found = len(pm) + len(em)
         edge_sigmas = self._edge_sigmas(em)   # of every limb found (the gate keeps inliers)
         pm, em, loc, kept = self._gate(pm, em, centre)
@@ -1429,17 +1551,25 @@ class Tracker:
             guess = (loc.cam_T_model, loc.dofs) if loc is not None else (centre.pose,
                                                                          centre.dofs)
             candidates.append((factors + kp_factors + held, guess))
+            meas_factors = [(factors, kp_factors)]
+        else:
+            meas_factors = []
         if kp_factors:
             candidates.append((kp_factors + held, (centre.pose, centre.dofs)))
+            meas_factors.append(((), kp_factors))
         verdict: list[str] = []
         state, chosen = self.estimator.add_frame_first_accepted(
             frame, candidates, lambda st: self._plausible(st, kp, mask, pred, verdict))
-        if chosen is not None and not (quality_ok and chosen == 0):
+        by_matches = chosen is not None and quality_ok and chosen == 0
+        if chosen is not None and not by_matches:
             pm, em, tracks = [], [], []  # keypoints alone measured the frame
         if chosen is not None:
             # measured: the filter keeps it; tracked only if it knows enough (else predicted,
             # with the reason)
-            status = "tracked" if self._informed(state, verdict) else "predicted"
+            status = ("tracked" if self._informed(state, verdict)
+                      and self._measures_required(frame, *meas_factors[chosen], state, verdict)
+                      and (not by_matches or self._segments_seen(pm, em, looked_for, verdict))
+                      else "predicted")
             self._last_good = frame
             self._last_good_state = state
             if status != "tracked":
