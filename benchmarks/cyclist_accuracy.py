@@ -3,12 +3,14 @@
     python benchmarks/cyclist_accuracy.py                      # every row, 60 s at 60 fps each
     python benchmarks/cyclist_accuracy.py tights jeans --seconds 20
     python benchmarks/cyclist_accuracy.py --json out.json --work /tmp/cyc_bench
+    python benchmarks/cyclist_accuracy.py --work /tmp/cyc_bench --reuse   # re-read a run
 
 Each row synthesises a `monotrack synth --scene cyclist` sequence (640x480 lossless frames,
 side view unless said, seed 0 unless said), tracks it with the default TrackerConfig from its
 perturbed init.json (filter mode) and compares it with the truth (`monotrack evaluate`'s
 `evaluate_poses`: RMSE over every frame not lost) and gives the worst near-knee error on a
-frame reported ``tracked``. The tracker measures the near (right) leg and the pelvis; the far leg is an
+frame reported ``tracked``, and each near DOF's error over the sigma it reported (RMS on the
+tracked frames: 1 when the covariance is honest). The tracker measures the near (right) leg and the pelvis; the far leg is an
 occluder whose DOFs are held, so its errors are printed apart, as "not measured". A subject
 row draws the cyclist with every segment length times a factor (`--subject-scale`) while the
 tracking model stays the shipped one: the error that a wrong body size causes.
@@ -48,20 +50,37 @@ NEAR = ("hip_flexion_r", "hip_adduction_r", "hip_rotation_r", "knee_flexion_r",
 FAR = ("hip_flexion_l", "knee_flexion_l", "ankle_flexion_l")
 
 
-def run_row(key: str, seconds: float, work: Path) -> dict:
+def _finished(seq: Path, out: Path, frames: int, kw: dict) -> dict | None:
+    """The summary of a finished track of a sequence made with these settings, or None."""
+    try:
+        made = json.loads((seq / "meta.json").read_text())["config"]
+        run = json.loads((out / "track.json").read_text())
+    except (OSError, ValueError, KeyError):
+        return None
+    same = made.get("frames") == frames and all(made.get(k) == v for k, v in kw.items())
+    if not (same and run.get("done") and run.get("summary", {}).get("frames") == frames):
+        return None
+    return run["summary"]
+
+
+def run_row(key: str, seconds: float, work: Path, reuse: bool = False) -> dict:
     label, kw = ROWS[key]
     frames = int(round(seconds * 60.0))
     cfg = SynthConfig(scene="cyclist", frames=frames, fps=60.0, output="png", **kw)
     seq = work / key
-    t0 = time.perf_counter()
-    write_sequence(cfg, seq, overwrite=True, progress=False)
-    synth_s = time.perf_counter() - t0
-    model = load_model(seq / "model")
-    camera = load_camera(seq / "camera.json")
-    init = read_init(seq / "init.json", model.dof_names)
     out = work / f"{key}_out"
-    s = track_video(seq / "frames", model, camera, init, out, fps=cfg.fps, progress=False,
-                    store_matches=False)
+    s = _finished(seq, out, frames, kw) if reuse else None
+    synth_s = float("nan")
+    if s is None:
+        t0 = time.perf_counter()
+        write_sequence(cfg, seq, overwrite=True, progress=False)
+        synth_s = time.perf_counter() - t0
+    model = load_model(seq / "model")
+    if s is None:
+        camera = load_camera(seq / "camera.json")
+        init = read_init(seq / "init.json", model.dof_names)
+        s = track_video(seq / "frames", model, camera, init, out, fps=cfg.fps, progress=False,
+                        store_matches=False)
     truth = read_pose_csv(seq / "truth.csv", model.dof_names)
     est = read_pose_csv(out / "poses.csv", model.dof_names)
     ev = evaluate_poses(est, truth, [d.type for d in model.dofs])
@@ -72,9 +91,16 @@ def run_row(key: str, seconds: float, work: Path) -> dict:
     on = est.extra["status"][i_e] == "tracked"
     err = np.degrees(np.abs(est.dofs[i_e[on], knee] - truth.dofs[i_t[on], knee]))
     worst = float(err.max()) if err.size else float("nan")
+    # each near DOF's error over its reported sigma on the tracked frames (1: honest)
+    cov = np.load(out / "covariance.npy")[i_e[on]]
+    sd = np.sqrt(np.array([np.diag(c)[6:6 + model.n_dofs] for c in cov]).reshape(-1,
+                                                                                 model.n_dofs))
+    z = (est.dofs[i_e[on]] - truth.dofs[i_t[on]]) / sd
+    z_rms = {n: float(np.sqrt(np.mean(z[:, model.dof_index(n)] ** 2))) if len(z) else
+             float("nan") for n in NEAR}
     return {"row": key, "label": label, "frames": frames, "status": status,
             "dofs_rmse_deg": {n: ev["dofs"][n]["rmse_deg"] for n in model.dof_names},
-            "knee_flexion_max_tracked_deg": worst,
+            "knee_flexion_max_tracked_deg": worst, "normalised_error_rms": z_rms,
             "root_rotation_rmse_deg": ev["root_rotation_rmse_deg"],
             "root_translation_rmse_mm": ev["translation_rmse_mm"],
             "frames_per_second": s["frames_per_second"], "synth_seconds": synth_s}
@@ -96,6 +122,13 @@ def table(rows: list[dict]) -> str:
                   f"{t['x']:.1f} / {t['y']:.1f} / {t['z']:.1f}",
                   " / ".join(f"{d[n]:.0f}" for n in FAR), f"{r['frames_per_second']:.1f}"]
         out.append("| " + " | ".join(cells) + " |")
+    out += ["", "Normalised errors on the tracked frames, RMS of error / reported sigma (1 when the "
+            "covariance is honest):", "",
+            "| sequence | " + " | ".join(n.removesuffix("_r") for n in NEAR) + " |",
+            "|" + "---|" * (len(NEAR) + 1)]
+    for r in rows:
+        out.append(f"| {r['label']} | "
+                   + " | ".join(f"{r['normalised_error_rms'][n]:.1f}" for n in NEAR) + " |")
     return "\n".join(out)
 
 
@@ -107,6 +140,9 @@ def main(argv=None) -> int:
     ap.add_argument("--work", help="keep the sequences and tracks here (default: a temporary "
                                    "folder)")
     ap.add_argument("--json", help="write every figure to this file")
+    ap.add_argument("--reuse", action="store_true",
+                    help="evaluate the sequences and tracks already finished in --work "
+                         "(same length) instead of making them again")
     args = ap.parse_args(argv)
     keys = args.rows or list(ROWS)
     with tempfile.TemporaryDirectory() as tmp:
@@ -114,7 +150,7 @@ def main(argv=None) -> int:
         work.mkdir(parents=True, exist_ok=True)
         rows = []
         for k in keys:
-            rows.append(run_row(k, args.seconds, work))
+            rows.append(run_row(k, args.seconds, work, args.reuse))
             print(f"{k}: done ({rows[-1]['frames_per_second']:.1f} frames/s)", file=sys.stderr)
         print(table(rows))
         if args.json:
