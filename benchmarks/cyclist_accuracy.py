@@ -3,7 +3,7 @@
     python benchmarks/cyclist_accuracy.py                      # every row, 60 s at 60 fps each
     python benchmarks/cyclist_accuracy.py tights jeans --seconds 20
     python benchmarks/cyclist_accuracy.py --json out.json --work /tmp/cyc_bench
-    python benchmarks/cyclist_accuracy.py --work /tmp/cyc_bench --reuse   # re-read a run
+    python benchmarks/cyclist_accuracy.py --work /tmp/cyc_bench --reuse sequences  # re-track
 
 Each row synthesises a `monotrack synth --scene cyclist` sequence (640x480 lossless frames,
 side view unless said, seed 0 unless said), tracks it with the default TrackerConfig from its
@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
 import tempfile
 import time
@@ -50,33 +51,43 @@ NEAR = ("hip_flexion_r", "hip_adduction_r", "hip_rotation_r", "knee_flexion_r",
 FAR = ("hip_flexion_l", "knee_flexion_l", "ankle_flexion_l")
 
 
-def _finished(seq: Path, out: Path, frames: int, kw: dict) -> dict | None:
-    """The summary of a finished track of a sequence made with these settings, or None."""
+def _made(seq: Path, frames: int, kw: dict) -> bool:
+    """Whether ``seq`` holds a finished sequence made with these settings."""
     try:
         made = json.loads((seq / "meta.json").read_text())["config"]
-        run = json.loads((out / "track.json").read_text())
     except (OSError, ValueError, KeyError):
+        return False
+    return (made.get("frames") == frames and all(made.get(k) == v for k, v in kw.items())
+            and (seq / "frames" / f"{frames - 1:05d}.png").is_file())
+
+
+def _finished(out: Path, frames: int) -> dict | None:
+    """The summary of a finished track of ``frames`` frames in ``out``, or None."""
+    try:
+        run = json.loads((out / "track.json").read_text())
+    except (OSError, ValueError):
         return None
-    same = made.get("frames") == frames and all(made.get(k) == v for k, v in kw.items())
-    if not (same and run.get("done") and run.get("summary", {}).get("frames") == frames):
+    if not (run.get("done") and run.get("summary", {}).get("frames") == frames):
         return None
     return run["summary"]
 
 
-def run_row(key: str, seconds: float, work: Path, reuse: bool = False) -> dict:
+def run_row(key: str, seconds: float, work: Path, reuse: str = "no") -> dict:
     label, kw = ROWS[key]
     frames = int(round(seconds * 60.0))
     cfg = SynthConfig(scene="cyclist", frames=frames, fps=60.0, output="png", **kw)
     seq = work / key
     out = work / f"{key}_out"
-    s = _finished(seq, out, frames, kw) if reuse else None
+    made = reuse in ("sequences", "all") and _made(seq, frames, kw)
+    s = _finished(out, frames) if made and reuse == "all" else None
     synth_s = float("nan")
-    if s is None:
+    if not made:
         t0 = time.perf_counter()
         write_sequence(cfg, seq, overwrite=True, progress=False)
         synth_s = time.perf_counter() - t0
     model = load_model(seq / "model")
     if s is None:
+        shutil.rmtree(out, ignore_errors=True)  # a fresh track
         camera = load_camera(seq / "camera.json")
         init = read_init(seq / "init.json", model.dof_names)
         s = track_video(seq / "frames", model, camera, init, out, fps=cfg.fps, progress=False,
@@ -140,9 +151,10 @@ def main(argv=None) -> int:
     ap.add_argument("--work", help="keep the sequences and tracks here (default: a temporary "
                                    "folder)")
     ap.add_argument("--json", help="write every figure to this file")
-    ap.add_argument("--reuse", action="store_true",
-                    help="evaluate the sequences and tracks already finished in --work "
-                         "(same length) instead of making them again")
+    ap.add_argument("--reuse", choices=["no", "sequences", "all"], default="no",
+                    help="what finished in --work with the same settings is used again: "
+                         "nothing (default), the sequences (tracked again), or the sequences "
+                         "and their tracks (only evaluated)")
     args = ap.parse_args(argv)
     keys = args.rows or list(ROWS)
     with tempfile.TemporaryDirectory() as tmp:
