@@ -24,9 +24,11 @@ __all__ = ["PointList", "RenewalReport", "TrackedPoint", "select_texture_points"
 
 
 def texture_quality_level(image: ArrayLike, mask: ArrayLike, quality: float,
-                          block_size: int = 5, inset: int = 0) -> float:
+                          block_size: int = 5, inset: int = 0, rank: int = 1,
+                          min_distance: float = 1.0) -> float:
     """``cv2.goodFeaturesToTrack``'s ``qualityLevel`` that puts its threshold at ``quality``
-    times the strongest corner response found at least ``inset`` pixels inside ``mask``.
+    times the ``rank``-th strongest corner response found at least ``inset`` pixels inside
+    ``mask``.
 
     OpenCV's threshold is relative to the strongest response anywhere in the mask. Near the
     mask's border the structure tensor's window (``block_size`` plus the 3x3 Sobel) can reach
@@ -37,6 +39,16 @@ def texture_quality_level(image: ArrayLike, mask: ArrayLike, quality: float,
     ``inset`` the reference is the strongest response whose window lies inside the mask
     (square erosion, Chebyshev distance: the window is square): the threshold follows the
     texture, and candidates keep being taken from the whole mask as before.
+
+    The inset does not help when the strong corner lies deeper inside the *rendered* mask: a
+    shoe's outline where the estimate is a few pixels off, a pedal or a crank seen through the
+    model's silhouette (measured on the cyclist in jeans, seed 0, frame 177: the strongest
+    response 0.106, 6 px inside the mask, the 20th strongest corner 0.0022; 5 candidates
+    instead of ~580, and the point list ran down to 6 points over 15 frames). With ``rank`` >
+    1 the reference is the ``rank``-th strongest corner (local maxima at least
+    ``min_distance`` apart, as ``goodFeaturesToTrack`` finds them): fewer than ``rank``
+    isolated features of another kind cannot set the threshold for the body's texture. With
+    fewer corners than ``rank`` inside, the weakest of them.
 
     Parameters
     ----------
@@ -50,6 +62,11 @@ def texture_quality_level(image: ArrayLike, mask: ArrayLike, quality: float,
     inset : int
         Take the reference at least this many pixels inside the mask; 0: OpenCV's own
         (``quality`` is returned).
+    rank : int
+        The reference is the ``rank``-th strongest corner there (1: the strongest).
+    min_distance : float
+        Minimum distance between the corners ranked, pixels (so that one feature's cluster of
+        strong pixels counts once).
 
     Returns
     -------
@@ -60,6 +77,8 @@ def texture_quality_level(image: ArrayLike, mask: ArrayLike, quality: float,
     img = check_image(image)
     quality = check_number(quality, "quality", 1e-6, 1.0)
     inset = check_positive_int(inset, "inset", 0)
+    rank = check_positive_int(rank, "rank", 1)
+    min_distance = check_number(min_distance, "min_distance", 0.0)
     mk = np.asarray(mask).astype(bool)
     if mk.shape != img.shape:
         raise InputError(f"expected a mask with the image's shape {img.shape}, got {mk.shape}",
@@ -73,6 +92,13 @@ def texture_quality_level(image: ArrayLike, mask: ArrayLike, quality: float,
     eig = cv2.cornerMinEigenVal(img, block_size)
     top = float(eig[mk].max())
     ref = float(eig[inner].max())
+    if rank > 1 and ref > 0:
+        corners = cv2.goodFeaturesToTrack(img, maxCorners=rank, qualityLevel=1e-6,
+                                          minDistance=max(min_distance, 1.0),
+                                          mask=inner.astype(np.uint8), blockSize=block_size)
+        if corners is not None and len(corners):
+            u, v = np.round(corners.reshape(-1, 2)[-1]).astype(int)  # strongest first
+            ref = float(eig[v, u])
     if not (top > 0 and ref > 0):
         return quality
     return float(np.clip(quality * ref / top, 1e-6, 1.0))
@@ -81,7 +107,7 @@ def texture_quality_level(image: ArrayLike, mask: ArrayLike, quality: float,
 def select_texture_points(image: ArrayLike, mask: ArrayLike | None, n: int, min_distance: float,
                           rng: np.random.Generator, *, quality: float = 0.05, block_size: int = 5,
                           margin: int = 0, exclude: ArrayLike | None = None,
-                          reference_inset: int = 0) -> np.ndarray:
+                          reference_inset: int = 0, reference_rank: int = 1) -> np.ndarray:
     """Well-spread textured pixels inside a mask.
 
     Candidates are the local maxima of the minimum eigenvalue of the structure tensor
@@ -118,6 +144,10 @@ def select_texture_points(image: ArrayLike, mask: ArrayLike | None, n: int, min_
         that ``quality`` is relative to at least this many pixels inside the (eroded) mask
         instead (:func:`texture_quality_level`): the outline, not the texture, was starving the
         selection. 0: never.
+    reference_rank : int
+        With ``reference_inset``: the reference is the ``reference_rank``-th strongest corner
+        there (at least ``min_distance`` apart), not the strongest (a few strong features of
+        another kind inside the mask, :func:`texture_quality_level`).
 
     Returns
     -------
@@ -149,7 +179,8 @@ def select_texture_points(image: ArrayLike, mask: ArrayLike | None, n: int, min_
     corners = cv2.goodFeaturesToTrack(img, maxCorners=0, qualityLevel=quality, minDistance=1,
                                       mask=m8, blockSize=block_size)
     if reference_inset and (corners is None or len(corners) < 2 * n):
-        q = texture_quality_level(img, m8 > 0, quality, block_size, reference_inset)
+        q = texture_quality_level(img, m8 > 0, quality, block_size, reference_inset,
+                                  reference_rank, min_distance)
         if q < quality:
             corners = cv2.goodFeaturesToTrack(img, maxCorners=0, qualityLevel=q, minDistance=1,
                                               mask=m8, blockSize=block_size)

@@ -116,6 +116,12 @@ class TrackerConfig:
         border the 5x5 structure tensor reaches the outline: a silhouette corner set the
         threshold for the whole body and left denim with a few dozen candidates
         (docs/tracker.md, "Clothing"). 4: the window's reach (3) plus one pixel.
+    texture_reference_rank : int
+        With ``texture_reference_inset``: the reference is the strongest response that this
+        many corners (``min_point_distance`` apart) inside reach, not the single strongest: a
+        shoe outline a few pixels inside the rendered mask, or a pedal seen through it, set the
+        threshold on jeans (5 candidates instead of ~580) and the point list ran down to 6
+        points while the knee slid 44 deg off (docs/tracker.md, "Clothing"). 1: the strongest.
     limb_segment_px : float
         Length of the merged limb segments, pixels.
     limb_min_px : float
@@ -319,6 +325,7 @@ class TrackerConfig:
     renew_radius: float = 20.0
     point_margin_px: int = 3
     texture_reference_inset: int = 4
+    texture_reference_rank: int = 20
     limb_segment_px: float = 30.0
     limb_min_px: float = 10.0
     limb_max_deviation_px: float = 0.25
@@ -391,6 +398,10 @@ class TrackerConfig:
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
             raise InputError(f"expected a whole number >= 0, got {v!r}",
                              field="texture_reference_inset")
+        v = self.texture_reference_rank
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise InputError(f"expected a positive integer, got {v!r}",
+                             field="texture_reference_rank")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
                 or self.seed < 0:
             raise InputError(f"expected a whole number >= 0, got {self.seed!r}", field="seed")
@@ -860,7 +871,8 @@ class Tracker:
         """``n`` well-spread textured pixels on the body (away from ``exclude``)."""
         return select_texture_points(image, self._texture_mask(rendering), n,
                                      self.config.min_point_distance, self.rng, exclude=exclude,
-                                     reference_inset=self.config.texture_reference_inset)
+                                     reference_inset=self.config.texture_reference_inset,
+                                     reference_rank=self.config.texture_reference_rank)
 
     def _renew(self, frame: int, image: np.ndarray, rendering) -> None:
         """LIFO renewal of the point list at the estimate of ``frame`` (docs/method.md §3.1)."""
@@ -880,7 +892,8 @@ class Tracker:
                                               or len(corners) < 2 * c.n_points):
                 # a silhouette corner set the threshold: take it from the texture inside
                 quality = texture_quality_level(image[r0:r1, c0:c1], mask[r0:r1, c0:c1], 0.05,
-                                                5, c.texture_reference_inset)
+                                                5, c.texture_reference_inset,
+                                                c.texture_reference_rank, c.min_point_distance)
                 if quality < 0.05:
                     corners = cv2.goodFeaturesToTrack(
                         image[r0:r1, c0:c1], 4000, quality, 3.0,
