@@ -61,6 +61,29 @@ def test_quality_level_follows_the_texture_not_a_silhouette_corner():
     assert texture_quality_level(img, inner, 0.05, 5, 4) == pytest.approx(0.05, rel=1e-6)
 
 
+def test_quality_level_is_not_set_by_a_few_strong_features_inside_the_body():
+    """A shoe outline a few pixels inside the rendered mask, or a pedal seen through it, is
+    deeper than any inset: on jeans (seed 0, frame 177) it left 5 candidates and the point list
+    ran down to 6 points. The reference is the rank-th strongest corner instead."""
+    rng = np.random.default_rng(0)
+    img = np.full((120, 160), 235.0)
+    body = np.zeros(img.shape, np.uint8)
+    cv2.rectangle(body, (10, 10), (150, 110), 1, -1)
+    tex = cv2.GaussianBlur(rng.normal(0, 6, img.shape), (0, 0), 1.5)
+    img[body > 0] = 60 + tex[body > 0]
+    for u, v in ((40, 40), (80, 60), (120, 80), (60, 90), (100, 30)):  # far from the outline
+        img[v:v + 4, u:u + 4] = 250.0
+    mask = cv2.erode(body, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))).astype(bool)
+    assert texture_quality_level(img, mask, 0.05, 5, 4) == pytest.approx(0.05, rel=1e-6)
+    q = texture_quality_level(img, mask, 0.05, 5, 4, rank=20, min_distance=10.0)
+    assert q < 0.01
+    n_old = len(select_texture_points(img, mask, 60, 10.0, np.random.default_rng(1),
+                                      reference_inset=4))
+    n_new = len(select_texture_points(img, mask, 60, 10.0, np.random.default_rng(1),
+                                      reference_inset=4, reference_rank=20))
+    assert n_old <= 10 and n_new == 60
+
+
 def test_jeans_are_tracked_on_the_near_leg(jeans):
     """Before the candidates' threshold followed the texture, the denim kept a handful of
     points and the near knee drifted 60 deg off by frame 39, reported tracked."""
@@ -114,3 +137,50 @@ def test_a_frame_that_misses_the_shank_does_not_measure_the_knee(jeans):
     one = upper + [next(m for m in limbs if m.part == "shank_r")]
     ok, why = verdict(one)
     assert not ok and "without one of them" in why[-1]
+
+
+def test_a_frame_left_to_its_limbs_does_not_measure_the_knee(jeans):
+    """The limbs are a segment's outline, blind (to first order) to its turn about its own
+    axis: a knee measured by its limbs alone is measured only conditionally on the internal
+    rotation and varus the outline lets trade with the flexion (jeans, seed 0, 640x480: the
+    rotation slid 44 deg off over six frames on 9..1 points, then the flexion 12 deg on 1
+    point and 18 limbs, reported tracked). Such a frame is measured, not tracked."""
+    from monotrack.solve import PointMatch
+
+    model = load_model(jeans / "model")
+    camera = load_camera(jeans / "camera.json")
+    truth = read_pose_csv(jeans / "truth.csv", model.dof_names)
+    tr = Tracker(model, camera, 60.0)
+    k = 10
+    pose, q = _truth_pose(truth, k), truth.dofs[k]
+    tr._choose_near_leg(pose, q)
+    img = cv2.imread(str(jeans / "frames" / f"{k:05d}.png"), 0)
+    limbs = tr.limb_matches(img, pose, q)
+    r = render(model, camera, pose, q)
+    state = tr.config.operator_prior(pose, q)
+    rng = np.random.default_rng(0)
+
+    def points_on(part, n):
+        v, u = np.nonzero(cv2.erode((r.part_id == model.part_index(part)).astype(np.uint8),
+                                    np.ones((5, 5), np.uint8)))
+        pick = rng.choice(len(u), n, replace=False)
+        return [PointMatch(part, r.points_model[v[j], u[j]], np.array([u[j], v[j]], float))
+                for j in pick]
+
+    def verdict(points):
+        why: list[str] = []
+        f = frame_factors(model, camera, points, limbs, gtsam.symbol("x", k),
+                          gtsam.symbol("q", k), tr.config.sigma_px, cam_T_model=pose, dofs=q)
+        return tr._measures_required(k, f, (), state, why, len(points)), why
+
+    textured = points_on("thigh_r", 15) + points_on("shank_r", 15) + points_on("foot_r", 5)
+    assert verdict(textured)[0]
+    # the limbs alone measure the flexion (the check without texture points passes) ...
+    why: list[str] = []
+    f = frame_factors(model, camera, (), limbs, gtsam.symbol("x", k), gtsam.symbol("q", k),
+                      tr.config.sigma_px, cam_T_model=pose, dofs=q)
+    assert tr._measures_required(k, f, (), state, why)
+    # ... but not without them: not tracked, with or without points on the thigh
+    for points in ([], points_on("thigh_r", 15)):
+        ok, why = verdict(points)
+        assert not ok and "texture points measure knee_flexion_r" in why[-1]

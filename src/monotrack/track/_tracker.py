@@ -1328,7 +1328,7 @@ class Tracker:
         return True
 
     def _measures_required(self, frame: int, matches, others, state: FrameState,
-                           why: list[str]) -> bool:
+                           why: list[str], n_points: int | None = None) -> bool:
         """Whether this frame's own matches observe the required DOFs, even without any one of
         them.
 
@@ -1343,6 +1343,17 @@ class Tracker:
         required DOF's sigma; and again with each point or limb left out in turn (a match that
         alone carries a DOF cannot be checked by the others: one wrong limb would be the
         answer). Above :attr:`TrackerConfig.max_dof_sigma_deg` the frame is not ``tracked``.
+
+        With ``n_points`` (the texture point matches that come first in ``matches[0]``, 2 rows
+        each) and a tracker that uses texture points, each required DOF must also be measured
+        without the limbs. A limb is a segment's outline: to first order it does not change
+        when the segment turns about its own long axis, so a knee measured by its limbs alone
+        is measured only conditionally on its internal rotation and varus, which the outline
+        lets trade with the flexion. On jeans (seed 0, 640x480) with the point list run down
+        to 9..1 matches, the internal rotation slid 4 -> 44 deg off over frames 187-192 at a
+        linear sigma of 1-3 deg; at frame 192 (1 point, 18 limbs) the flexion was 12 deg off,
+        reported tracked, and the points born on that pose kept it off for 400 frames
+        (docs/tracker.md, "Clothing"). Without the limbs its flexion sigma was 46 deg.
         """
         c = self.config
         k = self.model.n_dofs
@@ -1394,6 +1405,22 @@ class Tracker:
                        f"{self.model.format_dof(i, worst[bad[0]])} only"
                        + ("" if left_out is None else " without one of them"))
             return False
+        if n_points is not None and rows is not None and c.n_points > 0 \
+                and rows.shape[0] >= 2 * int(n_points):
+            pts = rows[:2 * int(n_points)]
+            req_i = self._required
+            try:
+                sd = np.sqrt(np.maximum(np.diag(np.linalg.inv(
+                    H - rows.T @ rows + pts.T @ pts))[6 + req_i], 0.0))
+            except np.linalg.LinAlgError:
+                sd = np.full(len(req_i), np.inf)
+            bad = [n for n, i in enumerate(req_i) if not sd[n] <= lim[i]]
+            if bad:
+                i = int(req_i[bad[0]])
+                why.append(f"its texture points measure {self.model.dof_names[i]} to "
+                           f"{self.model.format_dof(i, sd[bad[0]])} only (a limb does not "
+                           "see its segment turn about its axis)")
+                return False
         return True
 
     def _plausible(self, state: FrameState, kp, mask, pred: FrameState | None,
@@ -1564,12 +1591,12 @@ class Tracker:
             guess = (loc.cam_T_model, loc.dofs) if loc is not None else (centre.pose,
                                                                          centre.dofs)
             candidates.append((factors + kp_factors + held, guess))
-            meas_factors = [(factors, kp_factors)]
+            meas_factors = [(factors, kp_factors, len(pm))]
         else:
             meas_factors = []
         if kp_factors:
             candidates.append((kp_factors + held, (centre.pose, centre.dofs)))
-            meas_factors.append(((), kp_factors))
+            meas_factors.append(((), kp_factors, None))
         verdict: list[str] = []
         state, chosen = self.estimator.add_frame_first_accepted(
             frame, candidates, lambda st: self._plausible(st, kp, mask, pred, verdict))
@@ -1580,7 +1607,8 @@ class Tracker:
             # measured: the filter keeps it; tracked only if it knows enough (else predicted,
             # with the reason)
             status = ("tracked" if self._informed(state, verdict)
-                      and self._measures_required(frame, *meas_factors[chosen], state, verdict)
+                      and self._measures_required(frame, *meas_factors[chosen][:2], state,
+                                                  verdict, meas_factors[chosen][2])
                       and (not by_matches or self._segments_seen(pm, em, looked_for, verdict))
                       else "predicted")
             self._last_good = frame
