@@ -14,7 +14,7 @@ import pytest
 from conftest import TOL
 
 from monotrack import load_camera, load_model
-from monotrack.features import select_texture_points, texture_quality_level
+from monotrack.features import noise_response, select_texture_points, texture_quality_level
 from monotrack.io import read_init, read_pose_csv
 from monotrack.render import render
 from monotrack.solve import frame_factors
@@ -82,6 +82,46 @@ def test_quality_level_is_not_set_by_a_few_strong_features_inside_the_body():
     n_new = len(select_texture_points(img, mask, 60, 10.0, np.random.default_rng(1),
                                       reference_inset=4, reference_rank=20))
     assert n_old <= 10 and n_new == 60
+
+
+def test_noise_response_scales_with_the_noise_and_matches_a_fresh_draw():
+    a, b = noise_response(5, 1.0), noise_response(5, 3.0)
+    assert b == pytest.approx(9.0 * a, rel=1e-9)
+    noise = np.random.default_rng(7).normal(0.0, 2.0, (300, 300)).astype(np.float32)
+    frac = np.mean(cv2.cornerMinEigenVal(noise, 5) > noise_response(5, 2.0))
+    assert 0.005 < frac < 0.02  # the 1 % tail, on another draw
+
+
+def test_the_lowered_threshold_stays_above_the_noise():
+    """Skin in a compressed video: a few real features on a nearly flat surface. The rank-th
+    corner is then far under what one grey level of noise makes, and without a floor the
+    candidates are the flat skin's (the real walker: docs/tracker.md, "Clothing")."""
+    rng = np.random.default_rng(0)
+    img = np.full((120, 160), 235.0)
+    body = np.zeros(img.shape, np.uint8)
+    cv2.rectangle(body, (10, 10), (150, 110), 1, -1)
+    img[body > 0] = 120 + rng.normal(0, 0.3, img.shape)[body > 0]  # under a grey level
+    for u, v in ((40, 40), (80, 60), (120, 80)):
+        img[v:v + 5, u:u + 5] = 200.0
+    mask = cv2.erode(body, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))).astype(bool)
+    top = float(cv2.cornerMinEigenVal(img.astype(np.float32), 5)[mask].max())
+    q0 = texture_quality_level(img, mask, 0.05, 5, 4, rank=20, min_distance=10.0)
+    q1 = texture_quality_level(img, mask, 0.05, 5, 4, rank=20, min_distance=10.0,
+                               noise_floor=1.0)
+    assert q0 * top < noise_response(5, 1.0) <= q1 * top + 1e-9
+    kw = dict(reference_inset=4, reference_rank=20)
+    n0 = len(select_texture_points(img, mask, 60, 10.0, np.random.default_rng(1), **kw))
+    n1 = len(select_texture_points(img, mask, 60, 10.0, np.random.default_rng(1), **kw,
+                                   reference_noise_floor=1.0))
+    assert n0 == 60 and n1 <= 12
+    # a texture well above a grey level's noise is not floored
+    img2 = np.full((120, 160), 235.0)
+    img2[body > 0] = 60 + cv2.GaussianBlur(rng.normal(0, 12, img.shape), (0, 0), 0.7)[body > 0]
+    for u, v in ((40, 40), (80, 60), (120, 80)):
+        img2[v:v + 4, u:u + 4] = 250.0
+    assert texture_quality_level(img2, mask, 0.05, 5, 4, rank=20, min_distance=10.0,
+                                 noise_floor=1.0) == texture_quality_level(
+        img2, mask, 0.05, 5, 4, rank=20, min_distance=10.0)
 
 
 def test_jeans_are_tracked_on_the_near_leg(jeans):

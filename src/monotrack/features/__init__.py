@@ -20,6 +20,7 @@ from monotrack.features._pointlist import (
     PointList,
     RenewalReport,
     TrackedPoint,
+    noise_response,
     select_texture_points,
     texture_quality_level,
 )
@@ -69,6 +70,7 @@ __all__ = [
     "register_step_edge",
     "register_step_edges",
     "segment_normals",
+    "noise_response",
     "select_texture_points",
     "texture_quality_level",
     "track_limb",

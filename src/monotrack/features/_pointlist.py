@@ -8,6 +8,8 @@ every point lives exactly ``lifetime`` frames.
 
 from __future__ import annotations
 
+import functools
+
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -19,13 +21,28 @@ from numpy.typing import ArrayLike
 from monotrack.errors import InputError
 from monotrack.features._validate import check_array, check_image, check_number, check_positive_int
 
-__all__ = ["PointList", "RenewalReport", "TrackedPoint", "select_texture_points",
-           "texture_quality_level"]
+__all__ = ["PointList", "RenewalReport", "TrackedPoint", "noise_response",
+           "select_texture_points", "texture_quality_level"]
+
+
+@functools.lru_cache(maxsize=16)
+def noise_response(block_size: int = 5, sigma: float = 1.0) -> float:
+    """The corner response that i.i.d. Gaussian image noise of ``sigma`` grey levels exceeds at
+    1 % of its pixels (``cv2.cornerMinEigenVal`` of a float image, ``block_size``; computed on a
+    seeded 400 x 400 draw: 1.13 per grey level² for ``block_size`` 5, i.e. 1.7e-5 on OpenCV's
+    scale for 8-bit images; proportional to ``sigma²``).
+
+    A corner weaker than this is not a feature of the surface: a frame's noise makes one as
+    strong by chance, and a correlation window cannot follow it to the next frame.
+    """
+    rng = np.random.default_rng(0)
+    noise = rng.normal(0.0, 1.0, (400, 400)).astype(np.float32)
+    return float(np.percentile(cv2.cornerMinEigenVal(noise, int(block_size)), 99)) * sigma ** 2
 
 
 def texture_quality_level(image: ArrayLike, mask: ArrayLike, quality: float,
                           block_size: int = 5, inset: int = 0, rank: int = 1,
-                          min_distance: float = 1.0) -> float:
+                          min_distance: float = 1.0, noise_floor: float = 0.0) -> float:
     """``cv2.goodFeaturesToTrack``'s ``qualityLevel`` that puts its threshold at ``quality``
     times the ``rank``-th strongest corner response found at least ``inset`` pixels inside
     ``mask``.
@@ -67,6 +84,14 @@ def texture_quality_level(image: ArrayLike, mask: ArrayLike, quality: float,
     min_distance : float
         Minimum distance between the corners ranked, pixels (so that one feature's cluster of
         strong pixels counts once).
+    noise_floor : float
+        Grey levels: the threshold is never put below :func:`noise_response` of this much
+        noise (0: no floor). On texture-poor skin in real video the rank-th corner can be 1000
+        times weaker than the strongest, under the response of one grey level of noise
+        (measured on the Sports2D walker: thresholds of 1e-7..1.5e-6 on the 8-bit scale
+        against 1.7e-5 for one grey level; on the synthetic jeans 8e-5..1e-4, above it;
+        docs/tracker.md, "Clothing"), and the candidates are then the video's flat,
+        compressed skin.
 
     Returns
     -------
@@ -79,6 +104,7 @@ def texture_quality_level(image: ArrayLike, mask: ArrayLike, quality: float,
     inset = check_positive_int(inset, "inset", 0)
     rank = check_positive_int(rank, "rank", 1)
     min_distance = check_number(min_distance, "min_distance", 0.0)
+    noise_floor = check_number(noise_floor, "noise_floor", 0.0)
     mk = np.asarray(mask).astype(bool)
     if mk.shape != img.shape:
         raise InputError(f"expected a mask with the image's shape {img.shape}, got {mk.shape}",
@@ -101,13 +127,15 @@ def texture_quality_level(image: ArrayLike, mask: ArrayLike, quality: float,
             ref = float(eig[v, u])
     if not (top > 0 and ref > 0):
         return quality
-    return float(np.clip(quality * ref / top, 1e-6, 1.0))
+    floor = noise_response(block_size, noise_floor) if noise_floor > 0 else 0.0
+    return float(np.clip(max(quality * ref, floor) / top, 1e-6, quality))
 
 
 def select_texture_points(image: ArrayLike, mask: ArrayLike | None, n: int, min_distance: float,
                           rng: np.random.Generator, *, quality: float = 0.05, block_size: int = 5,
                           margin: int = 0, exclude: ArrayLike | None = None,
-                          reference_inset: int = 0, reference_rank: int = 1) -> np.ndarray:
+                          reference_inset: int = 0, reference_rank: int = 1,
+                          reference_noise_floor: float = 0.0) -> np.ndarray:
     """Well-spread textured pixels inside a mask.
 
     Candidates are the local maxima of the minimum eigenvalue of the structure tensor
@@ -144,6 +172,9 @@ def select_texture_points(image: ArrayLike, mask: ArrayLike | None, n: int, min_
         that ``quality`` is relative to at least this many pixels inside the (eroded) mask
         instead (:func:`texture_quality_level`): the outline, not the texture, was starving the
         selection. 0: never.
+    reference_noise_floor : float
+        With ``reference_inset``: never below the response of this much noise, grey levels
+        (:func:`texture_quality_level`'s ``noise_floor``; 0: no floor).
     reference_rank : int
         With ``reference_inset``: the reference is the ``reference_rank``-th strongest corner
         there (at least ``min_distance`` apart), not the strongest (a few strong features of
@@ -180,7 +211,7 @@ def select_texture_points(image: ArrayLike, mask: ArrayLike | None, n: int, min_
                                       mask=m8, blockSize=block_size)
     if reference_inset and (corners is None or len(corners) < 2 * n):
         q = texture_quality_level(img, m8 > 0, quality, block_size, reference_inset,
-                                  reference_rank, min_distance)
+                                  reference_rank, min_distance, reference_noise_floor)
         if q < quality:
             corners = cv2.goodFeaturesToTrack(img, maxCorners=0, qualityLevel=q, minDistance=1,
                                               mask=m8, blockSize=block_size)

@@ -122,6 +122,12 @@ class TrackerConfig:
         shoe outline a few pixels inside the rendered mask, or a pedal seen through it, set the
         threshold on jeans (5 candidates instead of ~580) and the point list ran down to 6
         points while the knee slid 44 deg off (docs/tracker.md, "Clothing"). 1: the strongest.
+    texture_noise_floor : float
+        With ``texture_reference_inset``: the lowered threshold never goes below the corner
+        response that this much i.i.d. image noise reaches at 1 % of pixels, grey levels
+        (:func:`monotrack.features.noise_response`; 0: no floor). On the real walker's bare
+        skin the 20th corner was 10-100 times under one grey level's, and candidates there
+        cost 8-29 deg of knee RMS on two seeds of four (docs/tracker.md, "Clothing").
     limb_segment_px : float
         Length of the merged limb segments, pixels.
     limb_min_px : float
@@ -326,6 +332,7 @@ class TrackerConfig:
     point_margin_px: int = 3
     texture_reference_inset: int = 4
     texture_reference_rank: int = 20
+    texture_noise_floor: float = 1.0
     limb_segment_px: float = 30.0
     limb_min_px: float = 10.0
     limb_max_deviation_px: float = 0.25
@@ -402,6 +409,10 @@ class TrackerConfig:
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise InputError(f"expected a positive integer, got {v!r}",
                              field="texture_reference_rank")
+        v = self.texture_noise_floor
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) \
+                or v < 0:
+            raise InputError(f"expected a number >= 0, got {v!r}", field="texture_noise_floor")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
                 or self.seed < 0:
             raise InputError(f"expected a whole number >= 0, got {self.seed!r}", field="seed")
@@ -872,7 +883,8 @@ class Tracker:
         return select_texture_points(image, self._texture_mask(rendering), n,
                                      self.config.min_point_distance, self.rng, exclude=exclude,
                                      reference_inset=self.config.texture_reference_inset,
-                                     reference_rank=self.config.texture_reference_rank)
+                                     reference_rank=self.config.texture_reference_rank,
+                                     reference_noise_floor=self.config.texture_noise_floor)
 
     def _renew(self, frame: int, image: np.ndarray, rendering) -> None:
         """LIFO renewal of the point list at the estimate of ``frame`` (docs/method.md §3.1)."""
@@ -893,7 +905,8 @@ class Tracker:
                 # a silhouette corner set the threshold: take it from the texture inside
                 quality = texture_quality_level(image[r0:r1, c0:c1], mask[r0:r1, c0:c1], 0.05,
                                                 5, c.texture_reference_inset,
-                                                c.texture_reference_rank, c.min_point_distance)
+                                                c.texture_reference_rank, c.min_point_distance,
+                                                c.texture_noise_floor)
                 if quality < 0.05:
                     corners = cv2.goodFeaturesToTrack(
                         image[r0:r1, c0:c1], 4000, quality, 3.0,
