@@ -45,7 +45,7 @@ from monotrack.solve import (
 )
 
 __all__ = ["KeypointModality", "LimbModality", "SilhouetteModality", "default_keypoint_map",
-           "keypoint_tilts"]
+           "keypoint_tilts", "pedal_contact_vertices"]
 
 #: the segments whose tilt a detector's 3D keypoints give (consecutive landmarks of a leg;
 #: a lower body's both legs, their landmarks suffixed ``_r`` / ``_l``)
@@ -306,6 +306,48 @@ class SilhouetteModality:
         return mask is None or self.inside_fraction(rendered_mask, mask) >= self.min_inside
 
 
+def pedal_contact_vertices(model: ArticulatedModel, part: str,
+                           radius_m: float) -> np.ndarray | None:
+    """The vertices of a foot near the pedal it stands on, whose outline is not the body's.
+
+    A part that carries a ``pedal_spindle`` landmark (``pedal_spindle``, ``pedal_spindle_r``
+    ...: the lower body's feet, docs/models.md) rests on a pedal there. The pedal's body lies
+    under the sole around the spindle and is as dark as a shoe, so the image's step where the
+    sole's outline is predicted is the pedal's underside (or a mix of sole, gap and pedal), not
+    the foot's: a limb registered there rotates the foot by the pedal's thickness over the
+    sole's length. Measured on the cyclist scene (docs/tracker.md, "A lower body on a
+    bicycle"): those limbs held the near ankle 8 deg plantarflexed for up to 20 frames at a
+    time. Where the pedal really is (the crank circle) is not used: only that the foot stands
+    on one at its own landmark.
+
+    Parameters
+    ----------
+    model : ArticulatedModel
+    part : str
+    radius_m : float
+        Vertices within this distance of the spindle's axis (the line through the landmark
+        along the part's rest-frame y, the flexion axis), metres; 0: none.
+
+    Returns
+    -------
+    ndarray of bool, shape (V,), or None
+        Per vertex of the part's mesh, whether it lies in the contact region; None when the
+        part carries no such landmark or ``radius_m`` is 0.
+    """
+    if not radius_m > 0:
+        return None
+    spindles = [lm.point for name, lm in model.landmarks.items()
+                if lm.part == part and name.startswith("pedal_spindle")]
+    if not spindles:
+        return None
+    V = np.asarray(model.parts[part].mesh.vertices, float)
+    # distance from the spindle's axis: the part frame's y (the lower body's flexion axes,
+    # docs/models.md; a clipped-in foot's spindle runs along it), i.e. in the x-z plane
+    d = np.min([np.linalg.norm((V - np.asarray(p, float))[:, [0, 2]], axis=1)
+                for p in spindles], axis=0)
+    return d <= radius_m
+
+
 class LimbModality:
     """The model's occluding contours (limbs) registered on the image's steps (docs/method.md
     §3.2), or on a person mask's boundary.
@@ -342,6 +384,11 @@ class LimbModality:
                           for n in model.part_names]
         self._band_cache: tuple | None = None
         self._mask_image_cache: tuple | None = None
+        #: per part index, the vertices whose limb edges are not used (a foot's sole on its
+        #: pedal: :func:`pedal_contact_vertices`)
+        self._contact = {i: v for i, n in enumerate(model.part_names)
+                         if (v := pedal_contact_vertices(model, n,
+                                                         config.pedal_contact_radius_m)) is not None}
         #: indices of the parts whose limbs are matched (None: all; the others occlude only)
         self.parts: set[int] | None = None
         #: per part index, how many limb segments the last :meth:`matches` looked for
@@ -366,6 +413,8 @@ class LimbModality:
             V_cam = self._vertices[i] @ G[:3, :3].T + G[:3, 3]
             adj = self._adjacency[i]
             edges = limb_edges(V_cam, adj.faces, adj)
+            if len(edges) and i in self._contact:
+                edges = edges[~self._contact[i][edges].any(axis=1)]
             if len(edges) == 0:
                 continue
             if depth is not None:

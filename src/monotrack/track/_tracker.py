@@ -136,6 +136,13 @@ class TrackerConfig:
         (docs/tracker.md, "Limb outline correction").
     limb_search_half : float
         Step-edge search either side of a predicted limb, pixels.
+    pedal_contact_radius_m : float
+        A part with a ``pedal_spindle`` landmark (a lower body's foot) has no limbs within
+        this distance of the spindle's axis, metres (0: all its limbs): the sole rests on a
+        pedal there, whose dark body is the step the sole's limbs would register on
+        (:func:`monotrack.track._modalities.pedal_contact_vertices`). 0.06: a road pedal's
+        body reaches ~4.5 cm either side of its spindle along the foot, the sole is 2 cm
+        above the spindle, plus a step template's reach (4 px, ~1 cm at 400 px/m).
     limb_samples : int
         Perpendicular profiles per limb segment.
     sigma_px : float
@@ -324,6 +331,7 @@ class TrackerConfig:
     limb_max_deviation_px: float = 0.25
     limb_outline_correction: bool = False
     limb_search_half: float = 8.0
+    pedal_contact_radius_m: float = 0.06
     limb_samples: int = 10
     sigma_px: float = 0.5
     accel_sigma: tuple[float, float, float] = (10.0, 1.0, 30.0)
@@ -406,6 +414,11 @@ class TrackerConfig:
                 or not (np.isfinite(self.reinit_tilt) and 0 <= self.reinit_tilt < 90):
             raise InputError(f"expected a number of degrees in [0, 90), got {self.reinit_tilt!r}",
                              field="reinit_tilt")
+        v = self.pedal_contact_radius_m
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v)
+                                                                         and v >= 0):
+            raise InputError(f"expected a number of metres >= 0, got {v!r}",
+                             field="pedal_contact_radius_m")
         if not isinstance(self.dof_limit_margin_deg, (int, float)) or not (
                 np.isfinite(self.dof_limit_margin_deg) and self.dof_limit_margin_deg >= 0):
             raise InputError(f"expected a number >= 0, got {self.dof_limit_margin_deg!r}",
