@@ -143,6 +143,18 @@ class TrackerConfig:
         (:func:`monotrack.track._modalities.pedal_contact_vertices`). 0.06: a road pedal's
         body reaches ~4.5 cm either side of its spindle along the foot, the sole is 2 cm
         above the spindle, plus a step template's reach (4 px, ~1 cm at 400 px/m).
+    end_min_matches : int
+        An *end part* (a measured part with DOFs of its own that move no other measured part
+        and that no required DOF turns: a lower body's near foot) is *seen* in a frame only if
+        at least this many of its points and limbs are inliers (one limb's two constraints
+        meet the foot's two DOFs: nothing checks it) ...
+    end_min_match_fraction : float
+        ... and at least this fraction of those looked for. An end part not seen has its
+        matches dropped and its DOFs held at their last value (2 deg) for the frame, reported
+        as not measured (:meth:`Tracker._reported`): measured on the cyclist, the near foot
+        in front of the far leg and the rear tyre at the top of the stroke keeps one or two
+        of its 4-9 limbs, often on the tyre's edge, and the ankle swung 10-36 deg off with a
+        reported sigma of 1-4 deg (docs/tracker.md, "A lower body on a bicycle").
     limb_samples : int
         Perpendicular profiles per limb segment.
     sigma_px : float
@@ -332,6 +344,8 @@ class TrackerConfig:
     limb_outline_correction: bool = False
     limb_search_half: float = 8.0
     pedal_contact_radius_m: float = 0.06
+    end_min_matches: int = 2
+    end_min_match_fraction: float = 0.5
     limb_samples: int = 10
     sigma_px: float = 0.5
     accel_sigma: tuple[float, float, float] = (10.0, 1.0, 30.0)
@@ -414,6 +428,13 @@ class TrackerConfig:
                 or not (np.isfinite(self.reinit_tilt) and 0 <= self.reinit_tilt < 90):
             raise InputError(f"expected a number of degrees in [0, 90), got {self.reinit_tilt!r}",
                              field="reinit_tilt")
+        v = self.end_min_matches
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+            raise InputError(f"expected a whole number >= 0, got {v!r}", field="end_min_matches")
+        v = self.end_min_match_fraction
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 <= v <= 1):
+            raise InputError(f"expected a number in [0, 1], got {v!r}",
+                             field="end_min_match_fraction")
         v = self.pedal_contact_radius_m
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v)
                                                                          and v >= 0):
@@ -673,6 +694,7 @@ class Tracker:
         1.31 deg (they shape the solver's path even where the optimum is inside the limits)."""
         m = self.model
         req = {m.dof_names[i] for i in self._required}
+        req_idx = {int(i) for i in self._required}
         moving = {name for i in self._measured for name in m.chain(m.part_names[i])}
         self._unmeasured_dofs = np.array([j for j, n in enumerate(m.dof_names)
                                           if n not in moving], dtype=int)
@@ -680,12 +702,21 @@ class Tracker:
                             if len(self._unmeasured_dofs) else [])
         self.limbs.parts = None if len(self._measured) == len(m.part_names) else set(
             self._measured)
+        # the end parts (TrackerConfig.end_min_matches): (part, its own DOFs)
+        moves = m.dof_moves
+        self._ends = []
+        for p in self._measured:
+            own = np.array(m.part_dofs[p], dtype=int)
+            if (len(own) and not set(own.tolist()) & req_idx
+                    and not any(moves[q, own].any() for q in self._measured if q != p)):
+                self._ends.append((p, own))
 
-    def _reported(self, state: FrameState) -> FrameState:
-        """The state as reported: the DOFs that move no measured part (a lower body's far leg)
+    def _reported(self, state: FrameState, held=()) -> FrameState:
+        """The state as reported: the DOFs that move no measured part (a lower body's far leg),
+        and ``held``, those of an end part not seen in this frame (:meth:`_unseen_ends`),
         carry the covariance of what is known of them — uniform over their limits (velocity:
         the range in half a second), uncorrelated — not the hold that kept them still."""
-        idx = self._unmeasured_dofs
+        idx = np.union1d(self._unmeasured_dofs, np.asarray(held, dtype=int)).astype(int)
         if not len(idx) or state.covariance is None:
             return state
         k = self.model.n_dofs
@@ -711,6 +742,32 @@ class Tracker:
             out.append(_prior_factor(Q(frame), self.model.n_dofs, idx, held,
                                      np.full(len(idx), np.radians(2.0))))
         return out
+
+    def _unseen_ends(self, point_matches, edge_matches, looked_for: dict[int, int],
+                     points_looked_for: dict[int, int] | None = None) -> list[int]:
+        """The end parts (a lower body's near foot) this frame's inlier matches do not show:
+        fewer than :attr:`TrackerConfig.end_min_matches` of their points and limbs, or less
+        than :attr:`TrackerConfig.end_min_match_fraction` of those looked for."""
+        if not self._ends:
+            return []
+        c = self.config
+        pts = self._points_looked_for if points_looked_for is None else points_looked_for
+        found: dict[int, int] = {}
+        for e in list(point_matches) + list(edge_matches):
+            i = self.model.part_index(e.part)
+            found[i] = found.get(i, 0) + 1
+        out = []
+        for p, _ in self._ends:
+            n = looked_for.get(p, 0) + pts.get(p, 0)
+            f = found.get(p, 0)
+            if not (n and f >= c.end_min_matches and f >= c.end_min_match_fraction * n):
+                out.append(p)
+        return out
+
+    def _end_dofs(self, parts: list[int]) -> np.ndarray:
+        """The own DOFs of end parts, sorted."""
+        own = [d for p, d in self._ends if p in parts]
+        return np.sort(np.concatenate(own)) if own else np.zeros(0, dtype=int)
 
     def _choose_near_leg(self, pose: gtsam.Pose3, dofs: np.ndarray) -> None:
         """A lower body's required knee: the leg whose hip is nearer the camera."""
@@ -1028,6 +1085,16 @@ class Tracker:
             widen = search_factor if it < 2 else 1.0
             found, tried = self.limbs.matches(image, kin, rendering.depth, widen, mask)
             _, found, _, _ = self._gate((), found, FrameState(pose, q, None, None))
+            if it == 0:
+                # an end part (the near foot) its first pass does not show is left out of
+                # every pass, its DOFs at the prior: its few limbs are checked by nothing
+                # (jeans, seed 1: the foot on one limb, the rear tyre's edge, went 11 deg off
+                # and the leg was lost by frame 2). Decided once, at the start pose: deciding
+                # per pass changes the objective between passes (the knee's varus 6 deg off)
+                unseen = {self.model.part_names[p]
+                          for p in self._unseen_ends((), found, self.limbs.looked_for, {})}
+            if unseen:
+                found = [e for e in found if e.part not in unseen]
             if not found and not kp_factors:
                 break
             try:
@@ -1551,6 +1618,20 @@ class Tracker:
             # matched all the same, so that the parts see the view return
             return self._unmeasured(frame, t0, self.view.reason(frame, self._px_per_m(pred.pose)))
         factors = []
+        end_held = np.zeros(0, dtype=int)
+        if quality_ok:
+            unseen = self._unseen_ends(pm, em, looked_for)
+            if unseen:
+                # an end part (the near foot) the frame does not show: its few matches are
+                # not checked by anything; its DOFs are held and reported as not measured
+                names = {self.model.part_names[p] for p in unseen}
+                keep_pt = [i for i, m in enumerate(pm) if m.part not in names]
+                pm, tracks = [pm[i] for i in keep_pt], [tracks[i] for i in keep_pt]
+                em = [m for m in em if m.part not in names]
+                end_held = self._end_dofs(unseen)
+                self.log.append(f"frame {frame}: {', '.join(sorted(names))} not seen: "
+                                f"{', '.join(self.model.dof_names[j] for j in end_held)} held, "
+                                "reported not measured")
         if quality_ok:
             try:
                 factors = frame_factors(self.model, self.camera, pm, em, X(frame), Q(frame),
@@ -1560,9 +1641,17 @@ class Tracker:
                 quality_ok = False
         candidates = []
         held = self._held_factors(frame)
+        if len(end_held) and self._last_good_state is not None:
+            last = self._last_good_state.dofs[end_held]
+            held.append(_prior_factor(Q(frame), self.model.n_dofs, end_held, last,
+                                      np.full(len(end_held), np.radians(2.0))))
         if quality_ok:
             guess = (loc.cam_T_model, loc.dofs) if loc is not None else (centre.pose,
                                                                          centre.dofs)
+            if len(end_held) and self._last_good_state is not None and __import__("os").environ.get("V1") is None:
+                q0 = np.array(guess[1], float, copy=True)
+                q0[end_held] = self._last_good_state.dofs[end_held]
+                guess = (guess[0], q0)
             candidates.append((factors + kp_factors + held, guess))
             meas_factors = [(factors, kp_factors)]
         else:
@@ -1605,7 +1694,10 @@ class Tracker:
             self._renew(frame, image, rendering)
         else:
             self.points.frame = frame  # keep the renewal schedule's clock
-        return FrameResult(frame, self._reported(state), status, len(pm), len(em), n_pt_tried, n_limb_tried,
+        if chosen is None:  # the prediction: nothing was held
+            end_held = np.zeros(0, dtype=int)
+        return FrameResult(frame, self._reported(state, end_held), status, len(pm), len(em),
+                           n_pt_tried, n_limb_tried,
                            self._rms_px(state, pm, em), pm, em, _time.perf_counter() - t0,
                            tracks, kp if chosen is not None else [],
                            "" if status == "tracked" else (verdict[-1] if verdict else
