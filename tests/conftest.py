@@ -112,8 +112,9 @@ TOL = {
     "cyclist_hip_flexion_deg": 2.0,
     # tracker, cyclist: no frame reported tracked has its near knee this far off, degrees
     "cyclist_tracked_knee_max_deg": 5.0,
-    # tracker, cyclist (issue 15's target): near-ankle flexion RMSE, degrees (measured 1.3-2.9
-    # over 120-240 frames, tights seeds 0-3, jeans seeds 0-1: docs/tracker.md)
+    # tracker, cyclist (issue 15's target): near-ankle flexion RMSE, degrees (measured 1.7-2.5
+    # over 120 frames on tights seeds 0, 1, 3 and jeans seed 0; 2.3 over tights seed 0's first
+    # 24 frames: docs/tracker.md)
     "cyclist_ankle_flexion_deg": 3.0,
 }
 

@@ -4,8 +4,9 @@ bicycle").
 The sole rests on its pedal, whose dark body is the step its limbs would register on: the foot
 has no limbs near its ``pedal_spindle`` landmark. A foot its frame does not show (one limb, on
 the rear tyre's edge) is not measured by it: its matches are dropped, its DOFs held and
-reported as not measured. A short ``cyclist`` sequence (tights, seed 0, 640x480) whose first 20
-frames held the ankle 8-9 deg plantarflexed on the pedal's underside before.
+reported as not measured (``hold_unseen_ends``). A short ``cyclist`` sequence
+(tights, seed 0, 640x480) whose first 20 frames held the ankle 8-9 deg plantarflexed on the
+pedal's underside before.
 """
 
 from __future__ import annotations
@@ -90,8 +91,7 @@ def test_no_foot_limb_is_registered_on_the_sole_over_the_pedal(tights):
 def test_the_near_ankle_is_not_held_on_the_pedal(tights):
     d, model, camera, init, truth, frames = tights
     ia, ik = model.dof_index("ankle_flexion_r"), model.dof_index("knee_flexion_r")
-    before = TrackerConfig(pedal_contact_radius_m=0.0, end_min_matches=0,
-                           end_min_match_fraction=0.0)
+    before = TrackerConfig(pedal_contact_radius_m=0.0, hold_unseen_ends=False)
     rmse = {}
     for name, config in (("before", before), ("now", TrackerConfig())):
         results = Tracker(model, camera, 60.0, config).run(frames, init.cam_T_model, init.dofs)

@@ -144,17 +144,24 @@ class TrackerConfig:
         body reaches ~4.5 cm either side of its spindle along the foot, the sole is 2 cm
         above the spindle, plus a step template's reach (4 px, ~1 cm at 400 px/m).
     end_min_matches : int
-        An *end part* (a measured part with DOFs of its own that move no other measured part
-        and that no required DOF turns: a lower body's near foot) is *seen* in a frame only if
-        at least this many of its points and limbs are inliers (one limb's two constraints
-        meet the foot's two DOFs: nothing checks it) ...
+        With :attr:`hold_unseen_ends`, an *end part* (a measured part with DOFs of its own
+        that move no other measured part and are not required: a lower body's near foot) is
+        *seen* in a frame only if at least this many of its points and limbs are inliers ...
     end_min_match_fraction : float
-        ... and at least this fraction of those looked for. An end part not seen has its
-        matches dropped and its DOFs held at their last value (2 deg) for the frame, reported
-        as not measured (:meth:`Tracker._reported`): measured on the cyclist, the near foot
-        in front of the far leg and the rear tyre at the top of the stroke keeps one or two
-        of its 4-9 limbs, often on the tyre's edge, and the ankle swung 10-36 deg off with a
-        reported sigma of 1-4 deg (docs/tracker.md, "A lower body on a bicycle").
+        ... and at least this fraction of those looked for (most of its outline shows).
+    hold_unseen_ends : bool
+        An end part a frame does not see has its matches dropped and its DOFs held at their
+        last value (2 deg), reported as not measured (:meth:`Tracker._reported`); the first
+        frame's registration decides it once, at its first pass, and leaves the part out of
+        every pass (its DOFs at the operator's prior). At the top of the stroke the near foot,
+        in front of the far leg and the rear tyre, keeps one or two of its 4-9 limbs, often on
+        the tyre's edge: on tights seed 2 (240 frames) the ankle swung 10-36 deg off with a
+        reported sigma of 1-4 deg; held, its RMSE is 1.6 deg instead of 4.2 (jeans seed 1:
+        the foot on one limb at the first frame went 11 deg off and left the root 14 deg off;
+        held, 1.6 deg). Requiring 2 inliers instead of 1 held the foot on 17 of 40 frames at
+        320x240 and, through the prediction's knee-ankle correlation, pulled the near knee to
+        1.07 deg RMSE (jeans seed 0; 0.87 with 1) (docs/tracker.md, "A lower body on a
+        bicycle").
     limb_samples : int
         Perpendicular profiles per limb segment.
     sigma_px : float
@@ -344,8 +351,9 @@ class TrackerConfig:
     limb_outline_correction: bool = False
     limb_search_half: float = 8.0
     pedal_contact_radius_m: float = 0.06
-    end_min_matches: int = 2
+    end_min_matches: int = 1
     end_min_match_fraction: float = 0.5
+    hold_unseen_ends: bool = True
     limb_samples: int = 10
     sigma_px: float = 0.5
     accel_sigma: tuple[float, float, float] = (10.0, 1.0, 30.0)
@@ -461,7 +469,7 @@ class TrackerConfig:
                 raise InputError(f"expected one of {', '.join(allowed)}, got "
                                  f"{getattr(self, name)!r}", field=name)
         for name in ("limb_outline_correction", "keypoint_tilts", "reinit_keeps_uncertainty",
-                     "watch_view"):
+                     "watch_view", "hold_unseen_ends"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise InputError(f"expected True or False, got {getattr(self, name)!r}",
                                  field=name)
@@ -1087,12 +1095,12 @@ class Tracker:
             _, found, _, _ = self._gate((), found, FrameState(pose, q, None, None))
             if it == 0:
                 # an end part (the near foot) its first pass does not show is left out of
-                # every pass, its DOFs at the prior: its few limbs are checked by nothing
-                # (jeans, seed 1: the foot on one limb, the rear tyre's edge, went 11 deg off
-                # and the leg was lost by frame 2). Decided once, at the start pose: deciding
+                # every pass, its DOFs at the prior: its few limbs are checked by little
+                # (TrackerConfig.hold_unseen_ends). Decided once, at the start pose: deciding
                 # per pass changes the objective between passes (the knee's varus 6 deg off)
                 unseen = {self.model.part_names[p]
-                          for p in self._unseen_ends((), found, self.limbs.looked_for, {})}
+                          for p in self._unseen_ends((), found, self.limbs.looked_for, {})
+                          } if c.hold_unseen_ends else set()
             if unseen:
                 found = [e for e in found if e.part not in unseen]
             if not found and not kp_factors:
@@ -1620,7 +1628,7 @@ class Tracker:
         factors = []
         end_held = np.zeros(0, dtype=int)
         if quality_ok:
-            unseen = self._unseen_ends(pm, em, looked_for)
+            unseen = self._unseen_ends(pm, em, looked_for) if c.hold_unseen_ends else []
             if unseen:
                 # an end part (the near foot) the frame does not show: its few matches are
                 # not checked by anything; its DOFs are held and reported as not measured
@@ -1648,7 +1656,7 @@ class Tracker:
         if quality_ok:
             guess = (loc.cam_T_model, loc.dofs) if loc is not None else (centre.pose,
                                                                          centre.dofs)
-            if len(end_held) and self._last_good_state is not None and __import__("os").environ.get("V1") is None:
+            if len(end_held) and self._last_good_state is not None:
                 q0 = np.array(guess[1], float, copy=True)
                 q0[end_held] = self._last_good_state.dofs[end_held]
                 guess = (guess[0], q0)
