@@ -148,6 +148,32 @@ class TrackerConfig:
         (docs/tracker.md, "Limb outline correction").
     limb_search_half : float
         Step-edge search either side of a predicted limb, pixels.
+    pedal_contact_radius_m : float
+        A part with a ``pedal_spindle`` landmark (a lower body's foot) has no limbs within
+        this distance of the spindle's axis, metres (0: all its limbs): the sole rests on a
+        pedal there, whose dark body is the step the sole's limbs would register on
+        (:func:`monotrack.track._modalities.pedal_contact_vertices`). 0.06: a road pedal's
+        body reaches ~4.5 cm either side of its spindle along the foot, the sole is 2 cm
+        above the spindle, plus a step template's reach (4 px, ~1 cm at 400 px/m).
+    end_min_matches : int
+        With :attr:`hold_unseen_ends`, an *end part* (a measured part with DOFs of its own
+        that move no other measured part and are not required: a lower body's near foot) is
+        *seen* in a frame only if at least this many of its points and limbs are inliers ...
+    end_min_match_fraction : float
+        ... and at least this fraction of those looked for (most of its outline shows).
+    hold_unseen_ends : bool
+        An end part a frame does not see has its matches dropped and its DOFs held at their
+        last value (2 deg), reported as not measured (:meth:`Tracker._reported`); the first
+        frame's registration decides it once, at its first pass, and leaves the part out of
+        every pass (its DOFs at the operator's prior). At the top of the stroke the near foot,
+        in front of the far leg and the rear tyre, keeps one or two of its 4-9 limbs, often on
+        the tyre's edge: on tights seed 2 (240 frames) the ankle swung 10-36 deg off with a
+        reported sigma of 1-4 deg; held, its RMSE is 1.6 deg instead of 4.2 (jeans seed 1:
+        the foot on one limb at the first frame went 11 deg off and left the root 14 deg off;
+        held, 1.6 deg). Requiring 2 inliers instead of 1 held the foot on 17 of 40 frames at
+        320x240 and, through the prediction's knee-ankle correlation, pulled the near knee to
+        1.07 deg RMSE (jeans seed 0; 0.87 with 1) (docs/tracker.md, "A lower body on a
+        bicycle").
     limb_samples : int
         Perpendicular profiles per limb segment.
     sigma_px : float
@@ -338,6 +364,10 @@ class TrackerConfig:
     limb_max_deviation_px: float = 0.25
     limb_outline_correction: bool = False
     limb_search_half: float = 8.0
+    pedal_contact_radius_m: float = 0.06
+    end_min_matches: int = 1
+    end_min_match_fraction: float = 0.5
+    hold_unseen_ends: bool = True
     limb_samples: int = 10
     sigma_px: float = 0.5
     accel_sigma: tuple[float, float, float] = (10.0, 1.0, 30.0)
@@ -428,6 +458,18 @@ class TrackerConfig:
                 or not (np.isfinite(self.reinit_tilt) and 0 <= self.reinit_tilt < 90):
             raise InputError(f"expected a number of degrees in [0, 90), got {self.reinit_tilt!r}",
                              field="reinit_tilt")
+        v = self.end_min_matches
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+            raise InputError(f"expected a whole number >= 0, got {v!r}", field="end_min_matches")
+        v = self.end_min_match_fraction
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (0 <= v <= 1):
+            raise InputError(f"expected a number in [0, 1], got {v!r}",
+                             field="end_min_match_fraction")
+        v = self.pedal_contact_radius_m
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (np.isfinite(v)
+                                                                         and v >= 0):
+            raise InputError(f"expected a number of metres >= 0, got {v!r}",
+                             field="pedal_contact_radius_m")
         if not isinstance(self.dof_limit_margin_deg, (int, float)) or not (
                 np.isfinite(self.dof_limit_margin_deg) and self.dof_limit_margin_deg >= 0):
             raise InputError(f"expected a number >= 0, got {self.dof_limit_margin_deg!r}",
@@ -449,7 +491,7 @@ class TrackerConfig:
                 raise InputError(f"expected one of {', '.join(allowed)}, got "
                                  f"{getattr(self, name)!r}", field=name)
         for name in ("limb_outline_correction", "keypoint_tilts", "reinit_keeps_uncertainty",
-                     "watch_view"):
+                     "watch_view", "hold_unseen_ends"):
             if not isinstance(getattr(self, name), (bool, np.bool_)):
                 raise InputError(f"expected True or False, got {getattr(self, name)!r}",
                                  field=name)
@@ -682,6 +724,7 @@ class Tracker:
         1.31 deg (they shape the solver's path even where the optimum is inside the limits)."""
         m = self.model
         req = {m.dof_names[i] for i in self._required}
+        req_idx = {int(i) for i in self._required}
         moving = {name for i in self._measured for name in m.chain(m.part_names[i])}
         self._unmeasured_dofs = np.array([j for j, n in enumerate(m.dof_names)
                                           if n not in moving], dtype=int)
@@ -689,12 +732,21 @@ class Tracker:
                             if len(self._unmeasured_dofs) else [])
         self.limbs.parts = None if len(self._measured) == len(m.part_names) else set(
             self._measured)
+        # the end parts (TrackerConfig.end_min_matches): (part, its own DOFs)
+        moves = m.dof_moves
+        self._ends = []
+        for p in self._measured:
+            own = np.array(m.part_dofs[p], dtype=int)
+            if (len(own) and not set(own.tolist()) & req_idx
+                    and not any(moves[q, own].any() for q in self._measured if q != p)):
+                self._ends.append((p, own))
 
-    def _reported(self, state: FrameState) -> FrameState:
-        """The state as reported: the DOFs that move no measured part (a lower body's far leg)
+    def _reported(self, state: FrameState, held=()) -> FrameState:
+        """The state as reported: the DOFs that move no measured part (a lower body's far leg),
+        and ``held``, those of an end part not seen in this frame (:meth:`_unseen_ends`),
         carry the covariance of what is known of them — uniform over their limits (velocity:
         the range in half a second), uncorrelated — not the hold that kept them still."""
-        idx = self._unmeasured_dofs
+        idx = np.union1d(self._unmeasured_dofs, np.asarray(held, dtype=int)).astype(int)
         if not len(idx) or state.covariance is None:
             return state
         k = self.model.n_dofs
@@ -720,6 +772,32 @@ class Tracker:
             out.append(_prior_factor(Q(frame), self.model.n_dofs, idx, held,
                                      np.full(len(idx), np.radians(2.0))))
         return out
+
+    def _unseen_ends(self, point_matches, edge_matches, looked_for: dict[int, int],
+                     points_looked_for: dict[int, int] | None = None) -> list[int]:
+        """The end parts (a lower body's near foot) this frame's inlier matches do not show:
+        fewer than :attr:`TrackerConfig.end_min_matches` of their points and limbs, or less
+        than :attr:`TrackerConfig.end_min_match_fraction` of those looked for."""
+        if not self._ends:
+            return []
+        c = self.config
+        pts = self._points_looked_for if points_looked_for is None else points_looked_for
+        found: dict[int, int] = {}
+        for e in list(point_matches) + list(edge_matches):
+            i = self.model.part_index(e.part)
+            found[i] = found.get(i, 0) + 1
+        out = []
+        for p, _ in self._ends:
+            n = looked_for.get(p, 0) + pts.get(p, 0)
+            f = found.get(p, 0)
+            if not (n and f >= c.end_min_matches and f >= c.end_min_match_fraction * n):
+                out.append(p)
+        return out
+
+    def _end_dofs(self, parts: list[int]) -> np.ndarray:
+        """The own DOFs of end parts, sorted."""
+        own = [d for p, d in self._ends if p in parts]
+        return np.sort(np.concatenate(own)) if own else np.zeros(0, dtype=int)
 
     def _choose_near_leg(self, pose: gtsam.Pose3, dofs: np.ndarray) -> None:
         """A lower body's required knee: the leg whose hip is nearer the camera."""
@@ -1041,6 +1119,16 @@ class Tracker:
             widen = search_factor if it < 2 else 1.0
             found, tried = self.limbs.matches(image, kin, rendering.depth, widen, mask)
             _, found, _, _ = self._gate((), found, FrameState(pose, q, None, None))
+            if it == 0:
+                # an end part (the near foot) its first pass does not show is left out of
+                # every pass, its DOFs at the prior: its few limbs are checked by little
+                # (TrackerConfig.hold_unseen_ends). Decided once, at the start pose: deciding
+                # per pass changes the objective between passes (the knee's varus 6 deg off)
+                unseen = {self.model.part_names[p]
+                          for p in self._unseen_ends((), found, self.limbs.looked_for, {})
+                          } if c.hold_unseen_ends else set()
+            if unseen:
+                found = [e for e in found if e.part not in unseen]
             if not found and not kp_factors:
                 break
             try:
@@ -1591,6 +1679,20 @@ class Tracker:
             # matched all the same, so that the parts see the view return
             return self._unmeasured(frame, t0, self.view.reason(frame, self._px_per_m(pred.pose)))
         factors = []
+        end_held = np.zeros(0, dtype=int)
+        if quality_ok:
+            unseen = self._unseen_ends(pm, em, looked_for) if c.hold_unseen_ends else []
+            if unseen:
+                # an end part (the near foot) the frame does not show: its few matches are
+                # not checked by anything; its DOFs are held and reported as not measured
+                names = {self.model.part_names[p] for p in unseen}
+                keep_pt = [i for i, m in enumerate(pm) if m.part not in names]
+                pm, tracks = [pm[i] for i in keep_pt], [tracks[i] for i in keep_pt]
+                em = [m for m in em if m.part not in names]
+                end_held = self._end_dofs(unseen)
+                self.log.append(f"frame {frame}: {', '.join(sorted(names))} not seen: "
+                                f"{', '.join(self.model.dof_names[j] for j in end_held)} held, "
+                                "reported not measured")
         if quality_ok:
             try:
                 factors = frame_factors(self.model, self.camera, pm, em, X(frame), Q(frame),
@@ -1600,9 +1702,17 @@ class Tracker:
                 quality_ok = False
         candidates = []
         held = self._held_factors(frame)
+        if len(end_held) and self._last_good_state is not None:
+            last = self._last_good_state.dofs[end_held]
+            held.append(_prior_factor(Q(frame), self.model.n_dofs, end_held, last,
+                                      np.full(len(end_held), np.radians(2.0))))
         if quality_ok:
             guess = (loc.cam_T_model, loc.dofs) if loc is not None else (centre.pose,
                                                                          centre.dofs)
+            if len(end_held) and self._last_good_state is not None:
+                q0 = np.array(guess[1], float, copy=True)
+                q0[end_held] = self._last_good_state.dofs[end_held]
+                guess = (guess[0], q0)
             candidates.append((factors + kp_factors + held, guess))
             meas_factors = [(factors, kp_factors, len(pm))]
         else:
@@ -1646,7 +1756,10 @@ class Tracker:
             self._renew(frame, image, rendering)
         else:
             self.points.frame = frame  # keep the renewal schedule's clock
-        return FrameResult(frame, self._reported(state), status, len(pm), len(em), n_pt_tried, n_limb_tried,
+        if chosen is None:  # the prediction: nothing was held
+            end_held = np.zeros(0, dtype=int)
+        return FrameResult(frame, self._reported(state, end_held), status, len(pm), len(em),
+                           n_pt_tried, n_limb_tried,
                            self._rms_px(state, pm, em), pm, em, _time.perf_counter() - t0,
                            tracks, kp if chosen is not None else [],
                            "" if status == "tracked" else (verdict[-1] if verdict else
