@@ -52,12 +52,15 @@ def clip8(tmp_path_factory):
     return _make_clip(tmp_path_factory.mktemp("faults8"), 8, detector_seed=8)
 
 
-def _inject(kind: str, n: int, start: int, clip):
-    """The frames and detections with the fault on frames start .. start+n-1."""
+def _inject(kind: str, n: int, start: int, clip, shift_px=None):
+    """The frames and detections with the fault on frames start .. start+n-1 (``shift_px``:
+    a shifted frame's (dx, dy), default the kind's)."""
     d, model, camera, truth, frames, dets = clip
     imgs, ds = list(frames), list(dets)
     rng = np.random.default_rng(1)
     dx, dy = (8.0, 4.0) if kind == "nudged" else (20.0, 10.0)
+    if shift_px is not None:
+        dx, dy = map(float, shift_px)
     shift = np.float32([[1, 0, dx], [0, 1, dy]])
     for k in range(start, min(start + n, len(frames))):
         if kind == "black":
@@ -90,12 +93,14 @@ def _errors(r, truth):
             1000 * np.abs(t[:2] - tt[:2]).max(), 1000 * abs(t[2] - tt[2]))
 
 
-def _run(imgs, ds, clip, config=None):
+def _run(imgs, ds, clip, config=None, detector=True):
+    """Track the frames, with the detections ``ds`` (``detector=False``: none at all, the
+    tracker's own matches alone)."""
     d, model, camera, truth, frames, dets = clip
     init = read_init(d / "init.json", model.dof_names)
     tracker = Tracker(model, camera, 60.0, config)
     res = tracker.run(list(enumerate(imgs)), init.cam_T_model, init.dofs,
-                      detections=lambda k: ds[k])
+                      detections=(lambda k: ds[k]) if detector else None)
     return res, tracker
 
 
@@ -110,10 +115,10 @@ def _wrong(res, truth):
     return wrong
 
 
-def _check(kind: str, n: int, start: int, clip):
+def _check(kind: str, n: int, start: int, clip, detector=True, shift_px=None):
     d, model, camera, truth, frames, dets = clip
-    imgs, ds = _inject(kind, n, start, clip)
-    res, _ = _run(imgs, ds, clip)
+    imgs, ds = _inject(kind, n, start, clip, shift_px)
+    res, _ = _run(imgs, ds, clip, detector=detector)
     wrong = _wrong(res, truth)
     assert not wrong, (f"{kind} {n} from {start}: tracked outside the bounds (frame, knee deg, "
                        f"xy mm, z mm): {wrong[:5]}")
@@ -154,6 +159,16 @@ def test_fault_other_seed(clip8, kind, n, start):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("n,start,shift", [
+    (5, 12, (20.0, 10.0)), (5, 28, (20.0, 10.0)), (5, 20, (8.9, 4.5)), (1, 12, (20.0, 10.0))])
+def test_knock_without_a_detector(clip, n, start, shift):
+    """Without any detection only the parts' watch sees the view: a knock beyond the usual
+    8 px windows is seen by the wider probe of the frame they found nothing on (it used to
+    be re-initialised on and tracked 43 mm off; 10 px: followed as a body move, 19 mm off)."""
+    _check("shifted", n, start, clip, detector=False, shift_px=shift)
+
+
+@pytest.mark.slow
 def test_a_camera_moved_for_good_is_reacquired(clip):
     """A view displaced for longer than ``view_jump_persist_s`` (0.5 s) is taken as a camera
     that moved: not tracked until then, tracked again (in the moved view) right after, and
@@ -172,10 +187,12 @@ def test_a_camera_moved_for_good_is_reacquired(clip):
 
 
 @pytest.mark.slow
-def test_a_fast_plausible_motion_is_not_refused(clip):
+@pytest.mark.parametrize("detector", [True, False])
+def test_a_fast_plausible_motion_is_not_refused(clip, detector):
     """The whole image swaying as a body would (4 Hz, 18 px, peak apparent acceleration 2.5 g
     as a running hip's: under the 3 g of ``view_jump_accel``; 3.2 px of second difference a
-    frame) is tracked exactly as without the view watch: never taken for a knock."""
+    frame) is tracked exactly as without the view watch: never taken for a knock (with the
+    detector, and without: the parts' watch alone)."""
     from monotrack.track import TrackerConfig
 
     d, model, camera, truth, frames, dets = clip
@@ -192,8 +209,8 @@ def test_a_fast_plausible_motion_is_not_refused(clip):
         det = dets[k]
         ds.append(PersonDetection(det.names, det.pixels + [sx, sy], det.confidence,
                                   cv2.warpAffine(det.mask, m, (w, h)), image_size=det.image_size))
-    res, tracker = _run(imgs, ds, clip)
-    ref, _ = _run(imgs, ds, clip, TrackerConfig(watch_view=False))
+    res, tracker = _run(imgs, ds, clip, detector=detector)
+    ref, _ = _run(imgs, ds, clip, TrackerConfig(watch_view=False), detector=detector)
     assert not any("the view" in line for line in tracker.log)
     assert [r.status for r in res] == [r.status for r in ref]
     assert all(np.allclose(r.state.pose.matrix(), q.state.pose.matrix()) for r, q in zip(res, ref))
