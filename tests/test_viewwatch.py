@@ -92,3 +92,24 @@ def test_a_change_of_velocity_is_not_a_step():
     ev, w = _events(legs)
     assert ev[20] == "jumped" and ev[21] == "not a step"
     assert not any(ev[22:]) and not w.displaced
+
+
+def test_a_probe_counts_only_for_a_rigid_jump():
+    """A probe (a frame searched wider only to look at the view) that shows no event leaves
+    the watch as it was; one whose points all jump beyond the bound but not by one image
+    vector (a wide search locked onto something else) is no jump; one rigid step is."""
+    legs = _legs(40, np.random.default_rng(5), noise=0.3)
+    w = ViewWatch(30.0, 2.5, 30, 1 / 60)
+    for k in range(20):
+        w.observe(k, _kp(legs[k]), PX_PER_M)
+    before = w.state()
+    assert w.observe(20, _kp(legs[20]), PX_PER_M, probe=True) is None
+    assert w.state() == before                   # a probe of a still view: nothing kept
+    torn = legs[20] + np.array([[20.0, 10.0], [-20.0, 10.0], [20.0, -10.0]])
+    assert w.observe(20, _kp(torn), PX_PER_M, probe=True) is None
+    assert w.state() == before and not w.displaced
+    assert w.observe(20, _kp(legs[20] + [20.0, 10.0]), PX_PER_M, probe=True) == "jumped"
+    assert w.displaced and w.last_jump["probe"]
+    # a step as large as the probe's window is visible over a frame's gap, not over a long one
+    assert w.reaches(21, 32.0, PX_PER_M, "keypoints")
+    assert not w.reaches(30, 32.0, PX_PER_M, "keypoints")

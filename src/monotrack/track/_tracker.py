@@ -301,6 +301,14 @@ class TrackerConfig:
     view_jump_persist_s : float
         A view displaced for this long (seconds) is a camera that moved for good: the tracker
         re-acquires in it (its poses are then in the moved camera's frame).
+    view_probe_px : float
+        Without keypoints, a frame whose searches measure nothing is searched again, this many
+        pixels each way around the prediction (points and limbs), for the view watch of the
+        parts alone: a knocked camera moves the body out of the usual 8 px windows at the
+        frame it happens. The probe's pose is never a measurement; it counts only when every
+        part jumped by one image vector beyond a body's bound (or the view is displaced),
+        and only when a step of this size could be seen over the frames since the parts were
+        last measured. 0: no probe (docs/tracker.md, "A knocked camera").
     skip_repeated_frames : bool
         A frame whose pixels equal the previous frame's (a frozen camera, a duplicated frame
         of a variable-frame-rate video) measures nothing: it is ``predicted`` (the body moved,
@@ -368,6 +376,7 @@ class TrackerConfig:
     view_jump_accel: float = 30.0
     view_jump_sigmas: float = 2.5
     view_jump_persist_s: float = 0.5
+    view_probe_px: float = 32.0
     skip_repeated_frames: bool = True
     seed: int = 0
 
@@ -406,10 +415,11 @@ class TrackerConfig:
                 or not (np.isfinite(self.reinit_tilt) and 0 <= self.reinit_tilt < 90):
             raise InputError(f"expected a number of degrees in [0, 90), got {self.reinit_tilt!r}",
                              field="reinit_tilt")
-        if not isinstance(self.dof_limit_margin_deg, (int, float)) or not (
-                np.isfinite(self.dof_limit_margin_deg) and self.dof_limit_margin_deg >= 0):
-            raise InputError(f"expected a number >= 0, got {self.dof_limit_margin_deg!r}",
-                             field="dof_limit_margin_deg")
+        for name in ("dof_limit_margin_deg", "view_probe_px"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
+                    np.isfinite(v) and v >= 0):
+                raise InputError(f"expected a number >= 0, got {v!r}", field=name)
         mp = self.measured_parts
         if not (mp in ("auto", "all") or (isinstance(mp, (tuple, list)) and mp
                                            and all(isinstance(n, str) for n in mp))):
@@ -1516,25 +1526,19 @@ class Tracker:
         edge_sigmas = self._edge_sigmas(em)   # of every limb found (the gate keeps inliers)
         pm, em, loc, kept = self._gate(pm, em, centre)
         tracks = [tracks[i] for i in kept]
-        n_obs = len(pm) + len(em)
-        # quality of the frame (compare ViSP's projection-error test): enough matches, most of
-        # them consistent with one pose, and a small image residual at that pose
-        quality_ok = (n_obs >= c.min_observations
-                      and n_obs >= c.min_inlier_fraction * max(n_found, 1)
-                      and n_obs >= c.min_match_fraction * max(n_pt_tried + n_limb_tried, 1))
-        if quality_ok and loc is not None:
-            npt = len(loc.point_residuals_m)
-            keep = loc.weights >= c.inlier_weight
-            r2 = np.concatenate([np.sum(loc.point_residuals_px ** 2, axis=1)[keep[:npt]],
-                                 np.sum(loc.edge_residuals_px ** 2, axis=1)[keep[npt:]] / 2
-                                 * (c.sigma_px / edge_sigmas[keep[npt:]]) ** 2])
-            quality_ok = bool(np.sqrt(np.mean(r2)) <= c.max_rms_px)
+        quality_ok = self._quality(pm, em, loc, n_found, n_pt_tried + n_limb_tried, edge_sigmas)
         if quality_ok and kp and loc is not None and not self.keypoints.agree(
                 kp, loc.cam_T_model, loc.dofs):
             self.log.append(f"frame {frame}: points and limbs disagree with the keypoints; "
                             "not used")
             quality_ok = False
-        if self._watch_parts(frame, loc if quality_ok else None, pred.pose):
+        watched, probe = (loc if quality_ok else None), False
+        if not quality_ok and not kp:
+            # no measurement and no keypoints: the body may be out of the windows because the
+            # view jumped; a wider search, for the parts' view watch only
+            watched = self._probe_view(frame, image, kin, depth, mask, centre, pred.pose)
+            probe = watched is not None
+        if self._watch_parts(frame, watched, pred.pose, probe):
             # matched all the same, so that the parts see the view return
             return self._unmeasured(frame, t0, self.view.reason(frame, self._px_per_m(pred.pose)))
         factors = []
@@ -1623,7 +1627,10 @@ class Tracker:
                 f"apparent acceleration ({', '.join(f'{a:.1f}' for a in j['accel'])}"
                 f" px/frame²) beyond a body's ({', '.join(f'{b:.1f}' for b in j['bound'])}: "
                 f"{self.config.view_jump_accel:g} m/s² at {j['mm_per_px']:.2f} mm/px plus "
-                f"{self.config.view_jump_sigmas:g} sigmas); a knocked camera, not a body move")
+                f"{self.config.view_jump_sigmas:g} sigmas); a knocked camera, not a body move"
+                + (f" (found by a search {self.config.view_probe_px:g} px wide, the usual one "
+                   "having found nothing; every part jumped by one image vector)"
+                   if j.get("probe") else ""))
         elif event == "returned":
             self.log.append(f"frame {frame}: the view returned (a jump of "
                             f"({j['offset'][0]:+.1f}, {j['offset'][1]:+.1f}) px back, seen by "
@@ -1640,9 +1647,55 @@ class Tracker:
                 "frame, not the calibrated one's)")
         return self.view.displaced
 
-    def _watch_parts(self, frame: int, loc, pose: gtsam.Pose3) -> bool:
+    def _quality(self, pm, em, loc, n_found: int, n_tried: int, edge_sigmas) -> bool:
+        """Whether a frame's gated matches measure it (compare ViSP's projection-error test):
+        enough matches, most of them consistent with one pose, enough of what was looked for,
+        and a small image residual at that pose (``loc``)."""
+        c = self.config
+        n_obs = len(pm) + len(em)
+        ok = (n_obs >= c.min_observations and n_obs >= c.min_inlier_fraction * max(n_found, 1)
+              and n_obs >= c.min_match_fraction * max(n_tried, 1))
+        if ok and loc is not None:
+            npt = len(loc.point_residuals_m)
+            keep = loc.weights >= c.inlier_weight
+            r2 = np.concatenate([np.sum(loc.point_residuals_px ** 2, axis=1)[keep[:npt]],
+                                 np.sum(loc.edge_residuals_px ** 2, axis=1)[keep[npt:]] / 2
+                                 * (c.sigma_px / edge_sigmas[keep[npt:]]) ** 2])
+            ok = bool(np.sqrt(np.mean(r2)) <= c.max_rms_px)
+        return ok
+
+    def _probe_view(self, frame: int, image: np.ndarray, kin, depth, mask, centre: FrameState,
+                    pose: gtsam.Pose3):
+        """The gated localisation of a search :attr:`TrackerConfig.view_probe_px` wide around
+        ``centre`` (points and limbs), when it passes the frame's quality test; None when there
+        is no probe to make (watch off, no such step visible to the parts' test) or it finds
+        nothing. Only for the view watch: it draws no random number and leaves the frame's
+        bookkeeping (what was looked for) as it was."""
+        c = self.config
+        if not (c.watch_view and c.view_probe_px > 0 and self.view.reaches(
+                frame, c.view_probe_px, self._px_per_m(pose),
+                "parts")):
+            return None
+        rng_state = self.rng.bit_generator.state
+        looked = (self._points_looked_for, self.limbs.looked_for)
+        try:
+            pm, n_pt, _ = self._point_matches(image, kin, int(round(c.view_probe_px)))
+            em, n_limb = self.limbs.matches(image, kin, depth,
+                                            c.view_probe_px / c.limb_search_half, mask)
+            n_found = len(pm) + len(em)
+            edge_sigmas = self._edge_sigmas(em)
+            pm, em, loc, _ = self._gate(pm, em, centre)
+            ok = loc is not None and self._quality(pm, em, loc, n_found, n_pt + n_limb,
+                                                   edge_sigmas)
+        finally:
+            self.rng.bit_generator.state = rng_state
+            self._points_looked_for, self.limbs.looked_for = looked
+        return loc if ok else None
+
+    def _watch_parts(self, frame: int, loc, pose: gtsam.Pose3, probe: bool = False) -> bool:
         """Give the view watch of the parts this frame's measured pose (the gated
-        localisation ``loc``, or None); log what happened; whether the view is displaced."""
+        localisation ``loc``, or None; ``probe``: of :meth:`_probe_view`, not a measurement);
+        log what happened; whether the view is displaced."""
         if not self.config.watch_view:
             return False
         obs = []
@@ -1653,7 +1706,7 @@ class Tracker:
             obs = [_Observed(self.model.part_names[i], pix[i], self.config.sigma_px)
                    for i in self._measured if ok[i]]
         return self._view_event(frame, self.view.observe(frame, obs, self._px_per_m(pose),
-                                                         "parts"))
+                                                         "parts", probe=probe))
 
     def _unmeasured(self, frame: int, t0: float, reason: str) -> FrameResult:
         """A frame that measures nothing: the prediction, ``predicted`` or ``lost``."""

@@ -107,14 +107,54 @@ class ViewWatch:
     def displaced(self) -> bool:
         return self.onset is not None
 
-    def observe(self, frame: int, points, px_per_m: float, channel: str = "keypoints"
-                ) -> str | None:
+    def observe(self, frame: int, points, px_per_m: float, channel: str = "keypoints",
+                probe: bool = False) -> str | None:
         """Take frame ``frame``'s points of ``channel`` (objects with ``name``, ``pixel``,
         ``sigma_px``, e.g. ``KeypointMatch``; possibly none); return what happened to the
         view: ``None`` (nothing), ``"jumped"``, ``"returned"``, ``"not a step"`` (the frame
         after a jump shows the points' velocity changed, not their positions: a body's impact;
         the jump is forgotten), ``"moved"`` (held for ``persist`` frames: taken as the new
-        view)."""
+        view).
+
+        ``probe``: the points come from a search made only to look at the view (a frame that
+        is no measurement, searched wider): they count only if they show an event — a jump
+        only if it is one rigid step, every point's acceleration the same vector within the
+        body's bound — or while the view is displaced; otherwise the watch is left exactly as
+        it was, as if the frame had shown nothing.
+        """
+        if probe:
+            saved = self._snapshot()
+            event = self._observe(frame, points, px_per_m, channel, probe=True)
+            if event is None and not self.displaced:
+                self._restore(saved)
+            return event
+        return self._observe(frame, points, px_per_m, channel)
+
+    def reaches(self, frame: int, step_px: float, px_per_m: float, channel: str) -> bool:
+        """Whether a step of the view of ``step_px`` at ``frame`` could be seen by ``channel``'s
+        test: it has two frames of history, and over their gaps to ``frame`` (the divided
+        difference's weights) such a step is an apparent acceleration beyond the body's
+        ``accel`` (after a long gap a body may have moved that far: nothing to see)."""
+        ch = self.channels[channel]
+        if len(ch.history) < 2 or not (np.isfinite(px_per_m) and px_per_m > 0):
+            return False
+        (a, _), (b, _) = ch.history
+        h1, h2 = b - a, frame - b
+        return h2 > 0 and 2 * step_px / (h2 * (h1 + h2)) > self.accel * self.dt ** 2 * px_per_m
+
+    def _snapshot(self):
+        return (self.offset.copy(), self.onset, self.seen_by, self.last_jump,
+                None if self._unconfirmed is None else self._unconfirmed.copy(),
+                {k: (list(ch.history), list(ch.jitter)) for k, ch in self.channels.items()})
+
+    def _restore(self, saved) -> None:
+        (self.offset, self.onset, self.seen_by, self.last_jump, self._unconfirmed,
+         channels) = saved
+        for k, (history, jitter) in channels.items():
+            self.channels[k].history, self.channels[k].jitter = history, jitter
+
+    def _observe(self, frame: int, points, px_per_m: float, channel: str,
+                 probe: bool = False) -> str | None:
         ch = self.channels[channel]
 
         def corrected():
@@ -130,7 +170,7 @@ class ViewWatch:
             event = "moved"
         elif len(ch.history) == 2:
             before = self.offset.copy()
-            event = self._test(ch, frame, now, px_per_m)
+            event = self._test(ch, frame, now, px_per_m, probe)
             if event is not None:
                 self._shift_others(ch, frame, self.offset - before)
                 now = corrected()
@@ -138,7 +178,8 @@ class ViewWatch:
             ch.history = (ch.history + [(frame, now)])[-2:]
         return event
 
-    def _test(self, ch: _Channel, c: int, zc: dict, px_per_m: float) -> str | None:
+    def _test(self, ch: _Channel, c: int, zc: dict, px_per_m: float, probe: bool = False
+              ) -> str | None:
         (a, za), (b, zb) = ch.history
         names = [n for n in zc if n in za and n in zb]
         if len(names) < ch.min_points or not (np.isfinite(px_per_m) and px_per_m > 0):
@@ -153,7 +194,7 @@ class ViewWatch:
         bound = self.accel * self.dt ** 2 * px_per_m + self.sigmas * sig
         step = np.median(A, axis=0) * h2 * (h1 + h2) / 2  # the step at c that explains A
         figures = {"frame": c, "accel": mag, "bound": bound, "mm_per_px": 1000 / px_per_m,
-                   "what": ch.what}
+                   "what": ch.what, "probe": probe}
         if self.displaced and np.linalg.norm(step + self.offset) < np.linalg.norm(step):
             self.last_jump = {**figures, "offset": -self.offset.copy()}
             self._forget()
@@ -169,6 +210,10 @@ class ViewWatch:
                 return "not a step"
         if not np.all(mag > bound):
             ch.jitter = (ch.jitter + list(mag / wn))[-JITTER_SAMPLES:]
+            return None
+        if probe and not np.all(np.linalg.norm(A - np.median(A, axis=0), axis=1) <= bound):
+            # a wide search may lock onto something else: a knocked view moves every point by
+            # one image vector, and what is left is the body's own acceleration
             return None
         self.offset = self.offset + step
         if self.onset is None:
