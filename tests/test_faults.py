@@ -233,19 +233,23 @@ def test_a_repeated_frame_is_not_a_measurement(clip):
     assert res[4].status == "tracked"
 
 
-def test_a_checkpoint_inside_a_knock_resumes_exactly(clip, tmp_path):
-    """The view watch's state (displacement, history, jitter) goes through the data-only
-    checkpoint: a tracker resumed in the middle of a knock continues as the original."""
+@pytest.mark.parametrize("detector", [True, False])
+def test_a_checkpoint_inside_a_knock_resumes_exactly(clip, tmp_path, detector):
+    """The view watch's state (displacement, history, jitter; without a detector, where the
+    body was last found in the displaced view) goes through the data-only checkpoint: a
+    tracker resumed in the middle of a knock continues as the original."""
     from monotrack.io import load_state, save_state
 
     d, model, camera, truth, frames, dets = clip
     imgs, ds = _inject("shifted", 5, 12, clip)
+    if not detector:
+        ds = [None] * len(ds)
     init = read_init(d / "init.json", model.dof_names)
     a = Tracker(model, camera, 60.0)
     a.initialize(0, imgs[0], init.cam_T_model, init.dofs, detection=ds[0])
     for k in range(1, 14):
         a.step(k, imgs[k], ds[k])
-    assert a.view.displaced
+    assert a.view.displaced and (detector or a._probe_at is not None)
     save_state(tmp_path / "c.npz", a.state_dict())
     b = Tracker(model, camera, 60.0)
     b.load_state_dict(load_state(tmp_path / "c.npz"))

@@ -289,7 +289,9 @@ class TrackerConfig:
         view; until it returns, or for :attr:`view_jump_persist_s`, no frame is a measurement
         (status ``predicted`` / ``lost``, the reason in the log). The same test runs on the
         parts' origins at each frame's own measurement (points and limbs), which sees knocks
-        of a few pixels, with or without a detector (docs/tracker.md, "A knocked camera").
+        of a few pixels, with or without a detector, and (without keypoints) on the wider
+        probe of a frame that measured nothing (:attr:`view_probe_px`; docs/tracker.md, "A
+        knocked camera").
     view_jump_accel : float
         The largest apparent acceleration of the least-accelerating keypoint a body makes,
         m/s² (at the body's depth): 30, about 3 g — the hip, whose acceleration is the
@@ -623,6 +625,9 @@ class Tracker:
                                         "parts": (min(3, len(model.part_names)),
                                                   "every part of the measured leg")})
         self._view_seen: int | None = None  # the last frame the view watch took
+        # while the view is displaced: the body's pose in it where the parts were last found
+        # (pose, dofs; without keypoints the searches look there, not at the prediction)
+        self._probe_at: tuple[gtsam.Pose3, np.ndarray] | None = None
         self._points_looked_for: dict[int, int] = {}  # per part, points searched this frame
         kmap = default_keypoint_map(model, c.side) if keypoint_map is None else keypoint_map
         self.keypoints = (KeypointModality(model, camera, kmap, KeypointSettings.from_config(c))
@@ -1514,6 +1519,11 @@ class Tracker:
         if kp:
             a_pose, a_dofs = self._anchor(frame, pred, kp, factors=kp_factors)
             centre = FrameState(a_pose, a_dofs, pred.velocity, pred.covariance)
+        elif self.view.displaced and self._probe_at is not None:
+            # the body in the displaced view, where it was last found: the prediction drifts
+            # while nothing is measured, and a search around it can fit the displaced image
+            # at a wrong pose (a false return); the view's return is a step back from there
+            centre = FrameState(*self._probe_at, pred.velocity, pred.covariance)
         kin = self.model.kinematics(centre.pose, centre.dofs)
         depth = self._last_rendering.depth if self._last_rendering is not None else None
         # wide search while the velocity is not known yet, or after an unmeasured frame
@@ -1532,13 +1542,23 @@ class Tracker:
             self.log.append(f"frame {frame}: points and limbs disagree with the keypoints; "
                             "not used")
             quality_ok = False
-        watched, probe = (loc if quality_ok else None), False
+        watched, probe, was_displaced = (loc if quality_ok else None), False, self.view.displaced
         if not quality_ok and not kp:
             # no measurement and no keypoints: the body may be out of the windows because the
             # view jumped; a wider search, for the parts' view watch only
-            watched = self._probe_view(frame, image, kin, depth, mask, centre, pred.pose)
+            watched = self._probe_view(frame, image, depth, mask, pred)
             probe = watched is not None
-        if self._watch_parts(frame, watched, pred.pose, probe):
+        displaced = self._watch_parts(frame, watched, pred.pose, probe)
+        if not displaced:
+            self._probe_at = None
+        elif watched is not None:  # the body in the displaced view: where the next frame looks
+            self._probe_at = (watched.cam_T_model, np.asarray(watched.dofs, float))
+        # the view came back (or moved for good) on a probe: the body was found there, a
+        # re-acquisition starts from it (the prediction has drifted while nothing was measured)
+        back_at = (FrameState(watched.cam_T_model, np.asarray(watched.dofs, float),
+                              np.zeros_like(pred.velocity), pred.covariance)
+                   if probe and was_displaced and not displaced else None)
+        if displaced:
             # matched all the same, so that the parts see the view return
             return self._unmeasured(frame, t0, self.view.reason(frame, self._px_per_m(pred.pose)))
         factors = []
@@ -1579,8 +1599,8 @@ class Tracker:
             if status != "tracked":
                 self.log.append(f"frame {frame}: measured, not tracked: {verdict[-1]}")
         else:
-            if frame - self._last_good >= c.reinit_after and not kp:
-                r = self._reinitialize(frame, image, t0, detection, kp)
+            if (frame - self._last_good >= c.reinit_after or back_at is not None) and not kp:
+                r = self._reinitialize(frame, image, t0, detection, kp, start=back_at)
                 if r is not None:
                     return r
                 if self._ambiguous:
@@ -1664,18 +1684,21 @@ class Tracker:
             ok = bool(np.sqrt(np.mean(r2)) <= c.max_rms_px)
         return ok
 
-    def _probe_view(self, frame: int, image: np.ndarray, kin, depth, mask, centre: FrameState,
-                    pose: gtsam.Pose3):
-        """The gated localisation of a search :attr:`TrackerConfig.view_probe_px` wide around
-        ``centre`` (points and limbs), when it passes the frame's quality test; None when there
-        is no probe to make (watch off, no such step visible to the parts' test) or it finds
-        nothing. Only for the view watch: it draws no random number and leaves the frame's
-        bookkeeping (what was looked for) as it was."""
+    def _probe_view(self, frame: int, image: np.ndarray, depth, mask, pred: FrameState):
+        """The gated localisation of a search :attr:`TrackerConfig.view_probe_px` wide (points
+        and limbs) around the prediction ``pred`` — while the view is displaced, around the
+        body's pose in it where the parts were last found — when it passes the frame's quality test; None
+        when there is no probe to make (watch off, no such step visible to the parts' test)
+        or it finds nothing. Only for the view watch: it draws no random number and leaves
+        the frame's bookkeeping (what was looked for) as it was."""
         c = self.config
         if not (c.watch_view and c.view_probe_px > 0 and self.view.reaches(
-                frame, c.view_probe_px, self._px_per_m(pose),
-                "parts")):
+                frame, c.view_probe_px, self._px_per_m(pred.pose), "parts")):
             return None
+        centre = pred
+        if self.view.displaced and self._probe_at is not None:
+            centre = FrameState(*self._probe_at, pred.velocity, pred.covariance)
+        kin = self.model.kinematics(centre.pose, centre.dofs)
         rng_state = self.rng.bit_generator.state
         looked = (self._points_looked_for, self.limbs.looked_for)
         try:
@@ -1721,7 +1744,7 @@ class Tracker:
                            _time.perf_counter() - t0, [], [], reason)
 
     def _reinitialize(self, frame: int, image: np.ndarray, t0: float, detection=None,
-                      kp=()) -> FrameResult | None:
+                      kp=(), start: FrameState | None = None) -> FrameResult | None:
         """Re-register after a loss; None when it does not hold.
 
         The first-frame procedure (limbs under a prior, then new points) runs from the last
@@ -1732,8 +1755,10 @@ class Tracker:
         out ``tracked`` with enough limbs (or agreeing keypoints) and an RMS residual under
         :attr:`TrackerConfig.max_rms_px`, and not when two starts end far apart with limbs that
         fit alike (``self._ambiguous`` says why); else the previous filter and points are kept.
+        ``start``: from there instead of the last tracked state (the pose a view's return was
+        found at, :meth:`_probe_view`).
         """
-        good = self._last_good_state
+        good = self._last_good_state if start is None else start
         if good is None:
             return None
         saved = (self.estimator, self.points, self._last_rendering, self._first_frame,
@@ -1747,7 +1772,9 @@ class Tracker:
 
         self._ambiguous = None
         try:
-            r = self._reinitialize_from(frame, image, t0, detection, kp, good, saved[4])
+            r = self._reinitialize_from(frame, image, t0, detection, kp, good, saved[4],
+                                        "near the last good pose" if start is None else
+                                        "where the probe found the view's return")
         except BaseException:
             restore()
             raise
@@ -1798,7 +1825,8 @@ class Tracker:
         Ra = gtsam.Rot3.AxisAngle(gtsam.Point3(*(axis / n)), np.radians(degrees)).matrix()
         return gtsam.Pose3(gtsam.Rot3(Ra @ R), gtsam.Point3(*(Ra @ (t - centre) + centre)))
 
-    def _reinitialize_from(self, frame, image, t0, detection, kp, good, last_good):
+    def _reinitialize_from(self, frame, image, t0, detection, kp, good, last_good,
+                           where="near the last good pose"):
         """:meth:`_reinitialize`'s attempt; None when it does not hold (the caller restores)."""
         c = self.config
         tilts = (0.0, c.reinit_tilt, -c.reinit_tilt) if c.reinit_tilt > 0 else (0.0,)
@@ -1834,7 +1862,7 @@ class Tracker:
             self.log.append(f"frame {frame}: lost since frame {last_good + 1}; re-initialised on "
                             f"{r.n_limbs} limbs" + (f" and {r.n_keypoints} keypoints"
                                                     if r.n_keypoints else "")
-                            + " near the last good pose")
+                            + " " + where)
             return r
         return None
 
@@ -1891,7 +1919,9 @@ class Tracker:
                 "previous_image": self._previous_image,
                 "required": [self.model.dof_names[i] for i in self._required],
                 "measured": [self.model.part_names[i] for i in self._measured],
-                "view": self.view.state()}
+                "view": self.view.state(),
+                "probe_at": None if self._probe_at is None else (
+                    self._probe_at[0].matrix(), self._probe_at[1])}
 
     def load_state_dict(self, d: dict) -> None:
         """Continue from :meth:`state_dict` (the same model, camera and config)."""
@@ -1930,4 +1960,7 @@ class Tracker:
                 self._measured
             self._set_held()
         self.view.load_state(d.get("view"))
+        p = d.get("probe_at")
+        self._probe_at = None if p is None else (gtsam.Pose3(np.asarray(p[0], float)),
+                                                 np.asarray(p[1], float))
         self._view_seen = int(d["frame"])

@@ -36,6 +36,15 @@ of velocity (an impact: the keypoints go on moving away as much again) does not,
 forgotten. While the view is displaced the frames are not measurements. It **returns** when
 a later step is nearer minus the displacement than zero; a displacement held for ``persist``
 frames is a camera that moved for good: forgotten, and the tracker re-acquires in the new view.
+
+A **probe** (``observe(..., probe=True)``) is a frame that is no measurement, searched wider
+only to look at the view (without a detector, the parts are the only channel, and a knock
+beyond the search windows leaves its frame with no measurement at all). Its points count when
+they show a jump that is one rigid step — every point's acceleration the same image vector
+within the body's bound: a wide search may lock onto something else, a knocked view moves
+everything alike — or a return, or while the view is displaced; otherwise the watch is left
+exactly as it was. :meth:`ViewWatch.reaches` says whether a step of the probe's size could be
+seen at all over the frames since the channel's last two.
 """
 
 from __future__ import annotations
