@@ -1519,7 +1519,8 @@ class Tracker:
         if kp:
             a_pose, a_dofs = self._anchor(frame, pred, kp, factors=kp_factors)
             centre = FrameState(a_pose, a_dofs, pred.velocity, pred.covariance)
-        elif self.view.displaced and self._probe_at is not None:
+        around_displaced = not kp and self.view.displaced and self._probe_at is not None
+        if around_displaced:
             # the body in the displaced view, where it was last found: the prediction drifts
             # while nothing is measured, and a search around it can fit the displaced image
             # at a wrong pose (a false return); the view's return is a step back from there
@@ -1553,11 +1554,17 @@ class Tracker:
             self._probe_at = None
         elif watched is not None:  # the body in the displaced view: where the next frame looks
             self._probe_at = (watched.cam_T_model, np.asarray(watched.dofs, float))
-        # the view came back (or moved for good) on a probe: the body was found there, a
-        # re-acquisition starts from it (the prediction has drifted while nothing was measured)
-        back_at = (FrameState(watched.cam_T_model, np.asarray(watched.dofs, float),
-                              np.zeros_like(pred.velocity), pred.covariance)
-                   if probe and was_displaced and not displaced else None)
+        # the view came back (or moved for good), seen on matches searched around the body in
+        # the displaced view or on a probe: they are no measurement (searched a whole step
+        # away, at the windows' edge: a 15 px return was measured 8-16 deg off in the knee),
+        # but the body was found there, and a re-acquisition starts from it (the prediction
+        # has drifted while nothing was measured)
+        back_at = None
+        if (probe or around_displaced) and was_displaced and not displaced:
+            quality_ok = False
+            if watched is not None:
+                back_at = FrameState(watched.cam_T_model, np.asarray(watched.dofs, float),
+                                     np.zeros_like(pred.velocity), pred.covariance)
         if displaced:
             # matched all the same, so that the parts see the view return
             return self._unmeasured(frame, t0, self.view.reason(frame, self._px_per_m(pred.pose)))
@@ -1774,7 +1781,7 @@ class Tracker:
         try:
             r = self._reinitialize_from(frame, image, t0, detection, kp, good, saved[4],
                                         "near the last good pose" if start is None else
-                                        "where the probe found the view's return")
+                                        "where the body was found on the view's return")
         except BaseException:
             restore()
             raise
