@@ -327,7 +327,9 @@ class TrackerConfig:
         view; until it returns, or for :attr:`view_jump_persist_s`, no frame is a measurement
         (status ``predicted`` / ``lost``, the reason in the log). The same test runs on the
         parts' origins at each frame's own measurement (points and limbs), which sees knocks
-        of a few pixels, with or without a detector (docs/tracker.md, "A knocked camera").
+        of a few pixels, with or without a detector, and (without keypoints) on the wider
+        probe of a frame that measured nothing (:attr:`view_probe_px`; docs/tracker.md, "A
+        knocked camera").
     view_jump_accel : float
         The largest apparent acceleration of the least-accelerating keypoint a body makes,
         m/s² (at the body's depth): 30, about 3 g — the hip, whose acceleration is the
@@ -339,6 +341,14 @@ class TrackerConfig:
     view_jump_persist_s : float
         A view displaced for this long (seconds) is a camera that moved for good: the tracker
         re-acquires in it (its poses are then in the moved camera's frame).
+    view_probe_px : float
+        Without keypoints, a frame whose searches measure nothing is searched again, this many
+        pixels each way around the prediction (points and limbs), for the view watch of the
+        parts alone: a knocked camera moves the body out of the usual 8 px windows at the
+        frame it happens. The probe's pose is never a measurement; it counts only when every
+        part jumped by one image vector beyond a body's bound (or the view is displaced),
+        and only when a step of this size could be seen over the frames since the parts were
+        last measured. 0: no probe (docs/tracker.md, "A knocked camera").
     skip_repeated_frames : bool
         A frame whose pixels equal the previous frame's (a frozen camera, a duplicated frame
         of a variable-frame-rate video) measures nothing: it is ``predicted`` (the body moved,
@@ -412,6 +422,7 @@ class TrackerConfig:
     view_jump_accel: float = 30.0
     view_jump_sigmas: float = 2.5
     view_jump_persist_s: float = 0.5
+    view_probe_px: float = 32.0
     skip_repeated_frames: bool = True
     seed: int = 0
 
@@ -470,10 +481,11 @@ class TrackerConfig:
                                                                          and v >= 0):
             raise InputError(f"expected a number of metres >= 0, got {v!r}",
                              field="pedal_contact_radius_m")
-        if not isinstance(self.dof_limit_margin_deg, (int, float)) or not (
-                np.isfinite(self.dof_limit_margin_deg) and self.dof_limit_margin_deg >= 0):
-            raise InputError(f"expected a number >= 0, got {self.dof_limit_margin_deg!r}",
-                             field="dof_limit_margin_deg")
+        for name in ("dof_limit_margin_deg", "view_probe_px"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
+                    np.isfinite(v) and v >= 0):
+                raise InputError(f"expected a number >= 0, got {v!r}", field=name)
         mp = self.measured_parts
         if not (mp in ("auto", "all") or (isinstance(mp, (tuple, list)) and mp
                                            and all(isinstance(n, str) for n in mp))):
@@ -677,6 +689,9 @@ class Tracker:
                                         "parts": (min(3, len(model.part_names)),
                                                   "every part of the measured leg")})
         self._view_seen: int | None = None  # the last frame the view watch took
+        # while the view is displaced: the body's pose in it where the parts were last found
+        # (pose, dofs; without keypoints the searches look there, not at the prediction)
+        self._probe_at: tuple[gtsam.Pose3, np.ndarray] | None = None
         self._points_looked_for: dict[int, int] = {}  # per part, points searched this frame
         kmap = default_keypoint_map(model, c.side) if keypoint_map is None else keypoint_map
         self.keypoints = (KeypointModality(model, camera, kmap, KeypointSettings.from_config(c))
@@ -1645,6 +1660,12 @@ class Tracker:
         if kp:
             a_pose, a_dofs = self._anchor(frame, pred, kp, factors=kp_factors)
             centre = FrameState(a_pose, a_dofs, pred.velocity, pred.covariance)
+        around_displaced = not kp and self.view.displaced and self._probe_at is not None
+        if around_displaced:
+            # the body in the displaced view, where it was last found: the prediction drifts
+            # while nothing is measured, and a search around it can fit the displaced image
+            # at a wrong pose (a false return); the view's return is a step back from there
+            centre = FrameState(*self._probe_at, pred.velocity, pred.covariance)
         kin = self.model.kinematics(centre.pose, centre.dofs)
         depth = self._last_rendering.depth if self._last_rendering is not None else None
         # wide search while the velocity is not known yet, or after an unmeasured frame
@@ -1657,25 +1678,35 @@ class Tracker:
         edge_sigmas = self._edge_sigmas(em)   # of every limb found (the gate keeps inliers)
         pm, em, loc, kept = self._gate(pm, em, centre)
         tracks = [tracks[i] for i in kept]
-        n_obs = len(pm) + len(em)
-        # quality of the frame (compare ViSP's projection-error test): enough matches, most of
-        # them consistent with one pose, and a small image residual at that pose
-        quality_ok = (n_obs >= c.min_observations
-                      and n_obs >= c.min_inlier_fraction * max(n_found, 1)
-                      and n_obs >= c.min_match_fraction * max(n_pt_tried + n_limb_tried, 1))
-        if quality_ok and loc is not None:
-            npt = len(loc.point_residuals_m)
-            keep = loc.weights >= c.inlier_weight
-            r2 = np.concatenate([np.sum(loc.point_residuals_px ** 2, axis=1)[keep[:npt]],
-                                 np.sum(loc.edge_residuals_px ** 2, axis=1)[keep[npt:]] / 2
-                                 * (c.sigma_px / edge_sigmas[keep[npt:]]) ** 2])
-            quality_ok = bool(np.sqrt(np.mean(r2)) <= c.max_rms_px)
+        quality_ok = self._quality(pm, em, loc, n_found, n_pt_tried + n_limb_tried, edge_sigmas)
         if quality_ok and kp and loc is not None and not self.keypoints.agree(
                 kp, loc.cam_T_model, loc.dofs):
             self.log.append(f"frame {frame}: points and limbs disagree with the keypoints; "
                             "not used")
             quality_ok = False
-        if self._watch_parts(frame, loc if quality_ok else None, pred.pose):
+        watched, probe, was_displaced = (loc if quality_ok else None), False, self.view.displaced
+        if not quality_ok and not kp:
+            # no measurement and no keypoints: the body may be out of the windows because the
+            # view jumped; a wider search, for the parts' view watch only
+            watched = self._probe_view(frame, image, depth, mask, pred)
+            probe = watched is not None
+        displaced = self._watch_parts(frame, watched, pred.pose, probe)
+        if not displaced:
+            self._probe_at = None
+        elif watched is not None:  # the body in the displaced view: where the next frame looks
+            self._probe_at = (watched.cam_T_model, np.asarray(watched.dofs, float))
+        # the view came back (or moved for good), seen on matches searched around the body in
+        # the displaced view or on a probe: they are no measurement (searched a whole step
+        # away, at the windows' edge: a 15 px return was measured 8-16 deg off in the knee),
+        # but the body was found there, and a re-acquisition starts from it (the prediction
+        # has drifted while nothing was measured)
+        back_at = None
+        if (probe or around_displaced) and was_displaced and not displaced:
+            quality_ok = False
+            if watched is not None:
+                back_at = FrameState(watched.cam_T_model, np.asarray(watched.dofs, float),
+                                     np.zeros_like(pred.velocity), pred.covariance)
+        if displaced:
             # matched all the same, so that the parts see the view return
             return self._unmeasured(frame, t0, self.view.reason(frame, self._px_per_m(pred.pose)))
         factors = []
@@ -1739,8 +1770,8 @@ class Tracker:
             if status != "tracked":
                 self.log.append(f"frame {frame}: measured, not tracked: {verdict[-1]}")
         else:
-            if frame - self._last_good >= c.reinit_after and not kp:
-                r = self._reinitialize(frame, image, t0, detection, kp)
+            if (frame - self._last_good >= c.reinit_after or back_at is not None) and not kp:
+                r = self._reinitialize(frame, image, t0, detection, kp, start=back_at)
                 if r is not None:
                     return r
                 if self._ambiguous:
@@ -1790,7 +1821,10 @@ class Tracker:
                 f"apparent acceleration ({', '.join(f'{a:.1f}' for a in j['accel'])}"
                 f" px/frame²) beyond a body's ({', '.join(f'{b:.1f}' for b in j['bound'])}: "
                 f"{self.config.view_jump_accel:g} m/s² at {j['mm_per_px']:.2f} mm/px plus "
-                f"{self.config.view_jump_sigmas:g} sigmas); a knocked camera, not a body move")
+                f"{self.config.view_jump_sigmas:g} sigmas); a knocked camera, not a body move"
+                + (f" (found by a search {self.config.view_probe_px:g} px wide, the usual one "
+                   "having found nothing; every part jumped by one image vector)"
+                   if j.get("probe") else ""))
         elif event == "returned":
             self.log.append(f"frame {frame}: the view returned (a jump of "
                             f"({j['offset'][0]:+.1f}, {j['offset'][1]:+.1f}) px back, seen by "
@@ -1807,9 +1841,58 @@ class Tracker:
                 "frame, not the calibrated one's)")
         return self.view.displaced
 
-    def _watch_parts(self, frame: int, loc, pose: gtsam.Pose3) -> bool:
+    def _quality(self, pm, em, loc, n_found: int, n_tried: int, edge_sigmas) -> bool:
+        """Whether a frame's gated matches measure it (compare ViSP's projection-error test):
+        enough matches, most of them consistent with one pose, enough of what was looked for,
+        and a small image residual at that pose (``loc``)."""
+        c = self.config
+        n_obs = len(pm) + len(em)
+        ok = (n_obs >= c.min_observations and n_obs >= c.min_inlier_fraction * max(n_found, 1)
+              and n_obs >= c.min_match_fraction * max(n_tried, 1))
+        if ok and loc is not None:
+            npt = len(loc.point_residuals_m)
+            keep = loc.weights >= c.inlier_weight
+            r2 = np.concatenate([np.sum(loc.point_residuals_px ** 2, axis=1)[keep[:npt]],
+                                 np.sum(loc.edge_residuals_px ** 2, axis=1)[keep[npt:]] / 2
+                                 * (c.sigma_px / edge_sigmas[keep[npt:]]) ** 2])
+            ok = bool(np.sqrt(np.mean(r2)) <= c.max_rms_px)
+        return ok
+
+    def _probe_view(self, frame: int, image: np.ndarray, depth, mask, pred: FrameState):
+        """The gated localisation of a search :attr:`TrackerConfig.view_probe_px` wide (points
+        and limbs) around the prediction ``pred`` — while the view is displaced, around the
+        body's pose in it where the parts were last found — when it passes the frame's quality test; None
+        when there is no probe to make (watch off, no such step visible to the parts' test)
+        or it finds nothing. Only for the view watch: it draws no random number and leaves
+        the frame's bookkeeping (what was looked for) as it was."""
+        c = self.config
+        if not (c.watch_view and c.view_probe_px > 0 and self.view.reaches(
+                frame, c.view_probe_px, self._px_per_m(pred.pose), "parts")):
+            return None
+        centre = pred
+        if self.view.displaced and self._probe_at is not None:
+            centre = FrameState(*self._probe_at, pred.velocity, pred.covariance)
+        kin = self.model.kinematics(centre.pose, centre.dofs)
+        rng_state = self.rng.bit_generator.state
+        looked = (self._points_looked_for, self.limbs.looked_for)
+        try:
+            pm, n_pt, _ = self._point_matches(image, kin, int(round(c.view_probe_px)))
+            em, n_limb = self.limbs.matches(image, kin, depth,
+                                            c.view_probe_px / c.limb_search_half, mask)
+            n_found = len(pm) + len(em)
+            edge_sigmas = self._edge_sigmas(em)
+            pm, em, loc, _ = self._gate(pm, em, centre)
+            ok = loc is not None and self._quality(pm, em, loc, n_found, n_pt + n_limb,
+                                                   edge_sigmas)
+        finally:
+            self.rng.bit_generator.state = rng_state
+            self._points_looked_for, self.limbs.looked_for = looked
+        return loc if ok else None
+
+    def _watch_parts(self, frame: int, loc, pose: gtsam.Pose3, probe: bool = False) -> bool:
         """Give the view watch of the parts this frame's measured pose (the gated
-        localisation ``loc``, or None); log what happened; whether the view is displaced."""
+        localisation ``loc``, or None; ``probe``: of :meth:`_probe_view`, not a measurement);
+        log what happened; whether the view is displaced."""
         if not self.config.watch_view:
             return False
         obs = []
@@ -1820,7 +1903,7 @@ class Tracker:
             obs = [_Observed(self.model.part_names[i], pix[i], self.config.sigma_px)
                    for i in self._measured if ok[i]]
         return self._view_event(frame, self.view.observe(frame, obs, self._px_per_m(pose),
-                                                         "parts"))
+                                                         "parts", probe=probe))
 
     def _unmeasured(self, frame: int, t0: float, reason: str) -> FrameResult:
         """A frame that measures nothing: the prediction, ``predicted`` or ``lost``."""
@@ -1835,7 +1918,7 @@ class Tracker:
                            _time.perf_counter() - t0, [], [], reason)
 
     def _reinitialize(self, frame: int, image: np.ndarray, t0: float, detection=None,
-                      kp=()) -> FrameResult | None:
+                      kp=(), start: FrameState | None = None) -> FrameResult | None:
         """Re-register after a loss; None when it does not hold.
 
         The first-frame procedure (limbs under a prior, then new points) runs from the last
@@ -1846,8 +1929,10 @@ class Tracker:
         out ``tracked`` with enough limbs (or agreeing keypoints) and an RMS residual under
         :attr:`TrackerConfig.max_rms_px`, and not when two starts end far apart with limbs that
         fit alike (``self._ambiguous`` says why); else the previous filter and points are kept.
+        ``start``: from there instead of the last tracked state (the pose a view's return was
+        found at, :meth:`_probe_view`).
         """
-        good = self._last_good_state
+        good = self._last_good_state if start is None else start
         if good is None:
             return None
         saved = (self.estimator, self.points, self._last_rendering, self._first_frame,
@@ -1861,7 +1946,9 @@ class Tracker:
 
         self._ambiguous = None
         try:
-            r = self._reinitialize_from(frame, image, t0, detection, kp, good, saved[4])
+            r = self._reinitialize_from(frame, image, t0, detection, kp, good, saved[4],
+                                        "near the last good pose" if start is None else
+                                        "where the body was found on the view's return")
         except BaseException:
             restore()
             raise
@@ -1912,7 +1999,8 @@ class Tracker:
         Ra = gtsam.Rot3.AxisAngle(gtsam.Point3(*(axis / n)), np.radians(degrees)).matrix()
         return gtsam.Pose3(gtsam.Rot3(Ra @ R), gtsam.Point3(*(Ra @ (t - centre) + centre)))
 
-    def _reinitialize_from(self, frame, image, t0, detection, kp, good, last_good):
+    def _reinitialize_from(self, frame, image, t0, detection, kp, good, last_good,
+                           where="near the last good pose"):
         """:meth:`_reinitialize`'s attempt; None when it does not hold (the caller restores)."""
         c = self.config
         tilts = (0.0, c.reinit_tilt, -c.reinit_tilt) if c.reinit_tilt > 0 else (0.0,)
@@ -1948,7 +2036,7 @@ class Tracker:
             self.log.append(f"frame {frame}: lost since frame {last_good + 1}; re-initialised on "
                             f"{r.n_limbs} limbs" + (f" and {r.n_keypoints} keypoints"
                                                     if r.n_keypoints else "")
-                            + " near the last good pose")
+                            + " " + where)
             return r
         return None
 
@@ -2005,7 +2093,9 @@ class Tracker:
                 "previous_image": self._previous_image,
                 "required": [self.model.dof_names[i] for i in self._required],
                 "measured": [self.model.part_names[i] for i in self._measured],
-                "view": self.view.state()}
+                "view": self.view.state(),
+                "probe_at": None if self._probe_at is None else (
+                    self._probe_at[0].matrix(), self._probe_at[1])}
 
     def load_state_dict(self, d: dict) -> None:
         """Continue from :meth:`state_dict` (the same model, camera and config)."""
@@ -2044,4 +2134,7 @@ class Tracker:
                 self._measured
             self._set_held()
         self.view.load_state(d.get("view"))
+        p = d.get("probe_at")
+        self._probe_at = None if p is None else (gtsam.Pose3(np.asarray(p[0], float)),
+                                                 np.asarray(p[1], float))
         self._view_seen = int(d["frame"])
