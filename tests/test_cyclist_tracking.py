@@ -2,8 +2,9 @@
 
 A short `cyclist` sequence (tights, 640x480, seed 3: not a benchmark seed) tracked from its
 perturbed init.json with the default settings; benchmarks/cyclist_accuracy.py measures the
-long sequences, the other presets and the ankle (within its 3 deg on some seeds, not on
-others: README). At 320x240 the same seed settles 4 deg off in knee flexion with the hip
+long sequences and the other presets; tests/test_tracker_ankle.py the near ankle (within its
+3 deg on tights and jeans seed 0 over 10 s, not on tights seed 1 nor in the oblique view:
+README). At 320x240 the same seed settles 4 deg off in knee flexion with the hip
 adducted 12 deg (the near leg is ~100 px tall): the targets are for phone-sized frames.
 """
 
