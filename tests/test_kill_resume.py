@@ -5,6 +5,7 @@ uninterrupted run (issue 18)."""
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -120,16 +121,23 @@ def test_random_kills_always_resume_to_the_same_bytes(seq, tmp_path):
              for kind, n in KILLS.items() for j in range(n)]
 
     def kill(case) -> bool:
+        """Run and kill after ``after`` seconds; a run that ended first (the machine was
+        less loaded than when the reference was timed) is made again and killed at half the
+        time, twice at most."""
         kind, j, after = case
         out = tmp_path / f"{kind}_{j}"
-        proc = subprocess.Popen(CMD + _argv(kind, seq, out, tracked), stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL, start_new_session=True)
-        try:
-            proc.wait(timeout=after)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=30)
-            return True
+        for _ in range(3):
+            proc = subprocess.Popen(CMD + _argv(kind, seq, out, tracked),
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                    start_new_session=True)
+            try:
+                proc.wait(timeout=after)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=30)
+                return True
+            shutil.rmtree(out, ignore_errors=True)
+            after *= 0.5
         return False
 
     from concurrent.futures import ThreadPoolExecutor

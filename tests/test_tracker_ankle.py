@@ -99,8 +99,9 @@ def test_the_near_ankle_is_not_held_on_the_pedal(tights):
         err = np.degrees(np.array([r.state.dofs for r in results]) - truth.dofs[:N_FRAMES])
         rmse[name] = np.sqrt(np.mean(err ** 2, axis=0))
     # before: the sole's limbs on the pedal's underside from frame 1, the ankle 8-9 deg off
-    # (7.5 deg RMSE)
-    assert rmse["before"][ia] > 2 * TOL["cyclist_ankle_flexion_deg"]
+    # (7.5 deg RMSE on the ankle's branch; 5.7 with the texture threshold of the clothing
+    # changes): without the two changes the target is missed
+    assert rmse["before"][ia] > 1.5 * TOL["cyclist_ankle_flexion_deg"]
     assert rmse["now"][ia] <= TOL["cyclist_ankle_flexion_deg"]
     assert rmse["now"][ik] <= TOL["cyclist_knee_flexion_deg"]
 
