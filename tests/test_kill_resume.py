@@ -121,12 +121,14 @@ def test_random_kills_always_resume_to_the_same_bytes(seq, tmp_path):
              for kind, n in KILLS.items() for j in range(n)]
 
     def kill(case) -> bool:
-        """Run and kill after ``after`` seconds; a run that ended first (the machine was
-        less loaded than when the reference was timed) is made again and killed at half the
-        time, twice at most."""
+        """Run and kill after ``after`` seconds. A run that ended first (the machine was less
+        loaded than when the reference was timed) is made again and killed at the same
+        fraction of its own duration, twice at most."""
         kind, j, after = case
+        fraction = after / seconds[kind]
         out = tmp_path / f"{kind}_{j}"
         for _ in range(3):
+            t0 = time.monotonic()
             proc = subprocess.Popen(CMD + _argv(kind, seq, out, tracked),
                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                     start_new_session=True)
@@ -137,7 +139,7 @@ def test_random_kills_always_resume_to_the_same_bytes(seq, tmp_path):
                 proc.wait(timeout=30)
                 return True
             shutil.rmtree(out, ignore_errors=True)
-            after *= 0.5
+            after = fraction * (time.monotonic() - t0)
         return False
 
     from concurrent.futures import ThreadPoolExecutor
