@@ -12,7 +12,6 @@ pedal's underside before.
 from __future__ import annotations
 
 import cv2
-import gtsam
 import numpy as np
 import pytest
 from conftest import LEG_PATH, TOL
@@ -36,13 +35,6 @@ def tights(tmp_path_factory):
     return (d, model, load_camera(d / "camera.json"), read_init(d / "init.json", model.dof_names),
             read_pose_csv(d / "truth.csv", model.dof_names),
             [(k, cv2.imread(str(d / "frames" / f"{k:05d}.png"), 0)) for k in range(N_FRAMES)])
-
-
-def _truth_pose(truth, k):
-    T = np.eye(4)
-    T[:3, :3] = cv2.Rodrigues(truth.rvec[k])[0]
-    T[:3, 3] = truth.tvec[k]
-    return gtsam.Pose3(T)
 
 
 def test_the_sole_over_the_pedal_is_the_contact_region():
@@ -70,7 +62,7 @@ def test_the_sole_over_the_pedal_is_the_contact_region():
 def test_no_foot_limb_is_registered_on_the_sole_over_the_pedal(tights):
     d, model, camera, init, truth, frames = tights
     k = 10
-    pose, q = _truth_pose(truth, k), truth.dofs[k]
+    pose, q = truth.pose(k), truth.dofs[k]
     inside = pedal_contact_vertices(model, "foot_r", 0.06)
     V = np.asarray(model.parts["foot_r"].mesh.vertices, float)
 

@@ -32,13 +32,6 @@ def jeans(tmp_path_factory):
     return d
 
 
-def _truth_pose(truth, k):
-    T = np.eye(4)
-    T[:3, :3] = cv2.Rodrigues(truth.rvec[k])[0]
-    T[:3, 3] = truth.tvec[k]
-    return gtsam.Pose3(T)
-
-
 def test_quality_level_follows_the_texture_not_a_silhouette_corner():
     rng = np.random.default_rng(0)
     img = np.full((120, 160), 235.0)
@@ -148,16 +141,22 @@ def test_jeans_are_tracked_on_the_near_leg(jeans):
     assert rmse[hip] < TOL["cyclist_hip_flexion_deg"]
 
 
-def test_a_frame_that_misses_the_shank_does_not_measure_the_knee(jeans):
+def _frame(jeans, k=10):
+    """The jeans sequence's model, camera, a tracker with its near leg chosen, frame ``k``'s
+    truth pose and DOFs, and the limbs matched there."""
     model = load_model(jeans / "model")
     camera = load_camera(jeans / "camera.json")
     truth = read_pose_csv(jeans / "truth.csv", model.dof_names)
     tr = Tracker(model, camera, 60.0)
-    k = 10
-    pose, q = _truth_pose(truth, k), truth.dofs[k]
+    pose, q = truth.pose(k), truth.dofs[k]
     tr._choose_near_leg(pose, q)
     img = cv2.imread(str(jeans / "frames" / f"{k:05d}.png"), 0)
-    limbs = tr.limb_matches(img, pose, q)
+    return model, camera, tr, pose, q, tr.limb_matches(img, pose, q)
+
+
+def test_a_frame_that_misses_the_shank_does_not_measure_the_knee(jeans):
+    k = 10
+    model, camera, tr, pose, q, limbs = _frame(jeans, k)
     kin = model.kinematics(pose, q)
     r = render(model, camera, pose, q, kinematics=kin)
     tr._last_rendering = r
@@ -187,15 +186,8 @@ def test_a_frame_left_to_its_limbs_does_not_measure_the_knee(jeans):
     point and 18 limbs, reported tracked). Such a frame is measured, not tracked."""
     from monotrack.solve import PointMatch
 
-    model = load_model(jeans / "model")
-    camera = load_camera(jeans / "camera.json")
-    truth = read_pose_csv(jeans / "truth.csv", model.dof_names)
-    tr = Tracker(model, camera, 60.0)
     k = 10
-    pose, q = _truth_pose(truth, k), truth.dofs[k]
-    tr._choose_near_leg(pose, q)
-    img = cv2.imread(str(jeans / "frames" / f"{k:05d}.png"), 0)
-    limbs = tr.limb_matches(img, pose, q)
+    model, camera, tr, pose, q, limbs = _frame(jeans, k)
     r = render(model, camera, pose, q)
     state = tr.config.operator_prior(pose, q)
     rng = np.random.default_rng(0)
