@@ -104,6 +104,31 @@ def _run(imgs, ds, clip, config=None, detector=True):
     return res, tracker
 
 
+#: (clip, detector, start) -> (the tracker's checkpoint file after frame start - 1, results)
+_PREFIXES: dict = {}
+
+
+def _run_from_clean_prefix(imgs, ds, clip, start: int, detector=True):
+    """:func:`_run` with the default settings, for frames that equal the clip's before
+    ``start``: those frames are tracked once per clip and the tracker resumes from its
+    checkpoint (a resumed tracker continues exactly as the original:
+    test_a_checkpoint_inside_a_knock_resumes_exactly, test_kill_resume.py)."""
+    d, model, camera, truth, frames, dets = clip
+    from monotrack.io import load_state, save_state
+
+    key = (id(clip), detector, start)
+    if key not in _PREFIXES:  # the checkpoint file, as a resumed run reads it
+        res, tracker = _run(frames[:start], dets[:start], clip, detector=detector)
+        path = save_state(d / f"prefix_{int(detector)}_{start}.npz", tracker.state_dict())
+        _PREFIXES[key] = (path, res)
+    path, prefix = _PREFIXES[key]
+    tracker = Tracker(model, camera, 60.0)
+    tracker.load_state_dict(load_state(path))
+    res = list(prefix) + [tracker.step(k, imgs[k], ds[k] if detector else None)
+                          for k in range(start, len(imgs))]
+    return res, tracker
+
+
 def _wrong(res, truth):
     """The frames tracked outside FRAME_BOUNDS: (frame, knee deg, xy mm, z mm)."""
     wrong = []
@@ -118,7 +143,7 @@ def _wrong(res, truth):
 def _check(kind: str, n: int, start: int, clip, detector=True, shift_px=None):
     d, model, camera, truth, frames, dets = clip
     imgs, ds = _inject(kind, n, start, clip, shift_px)
-    res, _ = _run(imgs, ds, clip, detector=detector)
+    res, _ = _run_from_clean_prefix(imgs, ds, clip, start, detector=detector)
     wrong = _wrong(res, truth)
     assert not wrong, (f"{kind} {n} from {start}: tracked outside the bounds (frame, knee deg, "
                        f"xy mm, z mm): {wrong[:5]}")

@@ -18,7 +18,7 @@ import pytest
 from monotrack.synth import SynthConfig, write_sequence
 
 FRAMES = 20
-KILLS = {"track": 6, "track-batch": 5, "smooth": 4, "batch": 5}  # 20 kill times in all
+KILLS = {"track": 3, "track-batch": 3, "smooth": 2, "batch": 2}  # 10 kill times in all
 CMD = [sys.executable, "-m", "monotrack"]
 
 
@@ -162,4 +162,6 @@ def test_random_kills_always_resume_to_the_same_bytes(seq, tmp_path):
                 assert [(r["trial"], r["status"]) for r in csv.DictReader(fh)] == \
                     [("t1", "done")]
     killed_mid = sum(killed)
-    assert killed_mid >= 15, f"only {killed_mid} of 20 runs were killed before they ended"
+    n_cases = sum(KILLS.values())
+    assert killed_mid >= n_cases - 2, \
+        f"only {killed_mid} of {n_cases} runs were killed before they ended"

@@ -420,9 +420,16 @@ def test_report_without_energy_or_video(pedal_dir):
                                                  "fig-angles-time"]
 
 
-def test_demo_writes_report_html(tmp_path, capsys):
+def test_demo_runs_and_writes_its_reports(tmp_path, capsys):
+    """One short demo run (the demo is the slowest thing a test can run: all its checks here)."""
     assert main(["demo", "--out", str(tmp_path), "--frames", "30", "--quiet"]) == 0
     out = capsys.readouterr().out
+    assert "frames: 30 tracked of 30" in out and "pedalling plane" in out
+    assert "batch smoothing of the same matches" in out
+    for f in ("report.md", "report.json", "dofs.png", "attitudes.png", "overlay_frames.png",
+              "track/overlay.mp4", "energy_smoothed/energies.png",
+              "track/smooth_batch/poses.csv"):
+        assert (tmp_path / f).exists(), f
     assert f"html report: {tmp_path / 'report.html'}" in out
     assert out.strip().endswith(f"report: {tmp_path}/report.md")
     page = parse_page(tmp_path / "report.html")

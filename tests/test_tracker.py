@@ -134,17 +134,6 @@ def test_cli_track_evaluate_and_errors(clip, tmp_path, capsys):
     assert "init.json: tz: the model origin is at or behind the camera" in capsys.readouterr().err
 
 
-def test_demo_runs_on_a_short_sequence(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path), "--frames", "30", "--quiet"]) == 0
-    text = capsys.readouterr().out
-    assert "frames: 30 tracked of 30" in text and "pedalling plane" in text
-    assert "batch smoothing of the same matches" in text
-    for f in ("report.md", "report.json", "dofs.png", "attitudes.png", "overlay_frames.png",
-              "track/overlay.mp4", "energy_smoothed/energies.png",
-              "track/smooth_batch/poses.csv"):
-        assert (tmp_path / f).exists(), f
-
-
 def test_smooth_from_stored_matches(clip, tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["track", str(clip / "frames"), "--fps", "60", "--model", str(clip / "model"),
