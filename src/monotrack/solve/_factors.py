@@ -46,7 +46,7 @@ from monotrack.solve._observations import (
     PointMatch,
     pack_matches,
 )
-from monotrack.transforms import as_matrix, skew
+from monotrack.transforms import as_matrix, as_pose3, skew
 
 __all__ = ["FrameResiduals", "frame_factors"]
 
@@ -607,12 +607,18 @@ class _FrameFactorError:
 
 
 def make_frame_factor(residuals: FrameResiduals, pose_key: int,
-                      dofs_key: int | None) -> gtsam.CustomFactor:
-    """Wrap :class:`FrameResiduals` as one gtsam.CustomFactor (internal)."""
+                      dofs_key: int | None, cam_T_world: gtsam.Pose3 | None = None
+                      ) -> gtsam.CustomFactor:
+    """Wrap :class:`FrameResiduals` as one gtsam.CustomFactor (internal); with
+    ``cam_T_world``, ``pose_key`` is ``world_T_model`` (:class:`monotrack.solve._rig.InCamera`)."""
     keys = [pose_key] if dofs_key is None else [pose_key, dofs_key]
     m = 2 * residuals.n_obs
-    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(m), keys,
-                              _FrameFactorError(residuals, pose_key, dofs_key))
+    error = _FrameFactorError(residuals, pose_key, dofs_key)
+    if cam_T_world is not None:
+        from monotrack.solve._rig import InCamera
+
+        error = InCamera(error, cam_T_world, pose_key)
+    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(m), keys, error)
 
 
 def frame_factors(model: ArticulatedModel, camera: Camera,
@@ -622,7 +628,9 @@ def frame_factors(model: ArticulatedModel, camera: Camera,
                   dofs_key: int | None = gtsam.symbol("q", 0),
                   sigma_px: float = 1.0, weights: ArrayLike | None = None, *,
                   cam_T_model: gtsam.Pose3 | ArrayLike | None = None,
-                  dofs: ArrayLike | None = None) -> list[gtsam.NonlinearFactor]:
+                  dofs: ArrayLike | None = None,
+                  cam_T_world: gtsam.Pose3 | ArrayLike | None = None
+                  ) -> list[gtsam.NonlinearFactor]:
     """The measurement factors of one frame, for use in any GTSAM graph.
 
     All residuals of the frame are held in one ``gtsam.CustomFactor`` (a Python callback costs
@@ -648,7 +656,12 @@ def frame_factors(model: ArticulatedModel, camera: Camera,
     cam_T_model, dofs : optional
         The configuration at which the residual covariances (which grow with depth) are
         linearised. If omitted, they are linearised at the values of the factor's first
-        evaluation (in an optimiser: the initial estimate) and then kept.
+        evaluation (in an optimiser: the initial estimate) and then kept. ``cam_T_model`` is
+        in this camera's frame also when ``cam_T_world`` is given.
+    cam_T_world : gtsam.Pose3 or array-like (4, 4), optional
+        A camera of a rig (:class:`monotrack.camera.Rig`): ``pose_key`` is then the body's
+        ``world_T_model`` and the factor is evaluated at ``cam_T_world · world_T_model``
+        (same Jacobians: docs/rig.md).
 
     Returns
     -------
@@ -667,7 +680,8 @@ def frame_factors(model: ArticulatedModel, camera: Camera,
     res = FrameResiduals(model, camera, packed, sigma_px, weights)
     if cam_T_model is not None:
         res.linearize_noise(cam_T_model, dofs)
-    return [make_frame_factor(res, pose_key, dofs_key if model.n_dofs else None)]
+    return [make_frame_factor(res, pose_key, dofs_key if model.n_dofs else None,
+                              None if cam_T_world is None else as_pose3(cam_T_world))]
 
 
 def _check_sigma(sigma_px) -> float:

@@ -280,7 +280,8 @@ def keypoint_factors(model: ArticulatedModel, camera: Camera | None,
                      dofs_key: int | None = gtsam.symbol("q", 0), *,
                      loss: str | None = "huber", threshold: float | None = None,
                      offset_keys: dict[str, int] | None = None,
-                     tilts: Sequence["SegmentTilt"] = ()
+                     tilts: Sequence["SegmentTilt"] = (),
+                     cam_T_world: gtsam.Pose3 | ArrayLike | None = None
                      ) -> list[gtsam.NonlinearFactor]:
     """The keypoints of one frame as one robust reprojection factor, for any GTSAM graph.
 
@@ -311,6 +312,9 @@ def keypoint_factors(model: ArticulatedModel, camera: Camera | None,
         Segment tilts from the detector's 3D keypoints, as rows after the keypoints' (the
         errors of :func:`segment_tilt_factors`, same loss), in the same factor: one forward
         kinematics serves both. They take no offsets.
+    cam_T_world : gtsam.Pose3 or array-like (4, 4), optional
+        A camera of a rig: ``pose_key`` is then the body's ``world_T_model`` and the factor is
+        evaluated at ``cam_T_world · world_T_model`` (same Jacobians: docs/rig.md).
 
     Returns
     -------
@@ -341,6 +345,11 @@ def keypoint_factors(model: ArticulatedModel, camera: Camera | None,
     keys = [pose_key] + ([dk] if dk is not None else []) + offset_list
     err = _KeypointsError(model, camera, checked, pose_key, dk, slots, len(offset_list), loss,
                           k, tilts)
+    if cam_T_world is not None:
+        from monotrack.solve._rig import InCamera
+        from monotrack.transforms import as_pose3
+
+        err = InCamera(err, as_pose3(cam_T_world), pose_key)
     return [gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2 * len(checked) + len(tilts)),
                                keys, err)]
 
