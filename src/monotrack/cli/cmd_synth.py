@@ -76,7 +76,13 @@ def register(sub) -> None:
     p.add_argument("--subject-scale", type=float, default=None, metavar="S",
                    help="cyclist: draw a subject whose segment lengths are the tracking "
                         "model's times S (0.7-1.3; e.g. 1.06), its mass times S^3")
-    p.add_argument("--view", choices=("side", "oblique"), default="side")
+    p.add_argument("--view", choices=("side", "oblique", "front", "otherside"), default=None,
+                   help="where the camera is (default side; front and otherside: the two-link "
+                        "scenes only)")
+    p.add_argument("--rig", default=None, metavar="VIEW+VIEW[+...]",
+                   help="the same motion from two or more cameras (e.g. side+front, "
+                        "side+otherside): DIR/cam0/, cam1/ ... and rig.json, truth_world.csv "
+                        "(docs/rig.md); two-link scenes only, not with --view")
     p.add_argument("--noise", type=float, default=None, metavar="SIGMA",
                    help="Gaussian sensor noise, grey levels (default 2)")
     p.add_argument("--blur", action="store_true", default=None,
@@ -129,8 +135,11 @@ def _run(args) -> int:
         width, height = _size(args.size)
     else:
         width, height = preset.get("width", 640), preset.get("height", 480)
+    if args.rig is not None and args.view is not None:
+        raise InputError("give either --view (one camera) or --rig (several)", None, "--view")
     cfg = SynthConfig(scene=args.scene, frames=args.frames, fps=v["fps"], seed=args.seed,
-                      width=width, height=height, cadence_rpm=args.cadence, view=args.view,
+                      width=width, height=height, cadence_rpm=args.cadence,
+                      view=args.view or "side",
                       noise_sigma=v["noise_sigma"], blur=v["blur"],
                       blur_samples=args.blur_samples, shutter=v["shutter"],
                       supersample=args.supersample, output=args.output,
@@ -151,6 +160,17 @@ def _run(args) -> int:
     except InputError as exc:  # name the option rather than the config field
         opt = FIELD_FLAGS.get(exc.field) or flag_for(args, exc.field)
         raise InputError(exc.reason, None, opt or exc.field) from None
+    if args.rig is not None:
+        from monotrack.synth import parse_rig_views, write_rig_sequence
+
+        views = parse_rig_views(args.rig)
+        write_rig_sequence(cfg, views, args.out, overwrite=args.overwrite,
+                           progress=not args.quiet and sys.stderr.isatty())
+        if not args.quiet:
+            print(f"wrote {cfg.frames} frames from each of {len(views)} cameras "
+                  f"({', '.join(views)}) to {args.out}/cam0 ... cam{len(views) - 1}, with "
+                  f"rig.json and truth_world.csv")
+        return 0
     try:
         meta = write_sequence(cfg, args.out, overwrite=args.overwrite,
                               progress=not args.quiet and sys.stderr.isatty())

@@ -11,8 +11,13 @@ def register(sub) -> None:
                        description="Track a modelled articulated body through a video from its "
                                    "initial pose; writes poses.csv, covariance.npy, matches/, "
                                    "tracking.log (see the README's file formats).")
-    p.add_argument("video", nargs="?",
-                   help="video file, or a folder of numbered frames (or `video` in --config)")
+    p.add_argument("video", nargs="*",
+                   help="video file, or a folder of numbered frames (or `video` in --config); "
+                        "with --rig, one per camera in the rig's order")
+    p.add_argument("--rig", metavar="RIG_JSON",
+                   help="rig.json: two or more calibrated cameras, one VIDEO each; --init is "
+                        "camera 0's first pose; poses.csv in the rig's world frame "
+                        "(docs/rig.md)")
     p.add_argument("--config", metavar="RUN_FILE",
                    help="a run file (TOML, or a previous run's track.json) giving any of the "
                         "options below and a [tracker] table of settings; the flags given on "
@@ -189,6 +194,15 @@ def run(args) -> int:
     from monotrack.io import output_dir, read_init
     from monotrack.track import track_video
 
+    if getattr(args, "rig", None):
+        from monotrack.cli.cmd_smooth_rig import run_track_rig
+
+        return run_track_rig(args)
+    videos = args.video or []
+    if len(videos) > 1:
+        raise InputError(f"{len(videos)} videos given: several cameras need --rig rig.json",
+                         None, "VIDEO")
+    args.video = videos[0] if videos else None
     o = _resolve(args)
     output_dir(o["out"], "--out", create=False)  # before reading anything
     if o["lag"] is not None and o["mode"] != "fixed-lag":

@@ -11,6 +11,7 @@ from monotrack.synth._bicycle import BICYCLE_ALBEDO, BicycleGeometry, bicycle_me
 from monotrack.synth._cyclist import CadenceProfile, CyclistParams, CyclistScene
 from monotrack.synth._cyclist_render import CyclistSynthesizer, cyclist_camera
 from monotrack.synth._scenes import (
+    LEG_VIEWS,
     SCENES,
     PedalScene,
     SceneParams,
@@ -29,12 +30,14 @@ from monotrack.synth._sequence import (
     make_synthesizer,
     write_sequence,
 )
+from monotrack.synth._rig import parse_rig_views, write_rig_sequence
 from monotrack.synth._texture import SolidTexture
 
 __all__ = [
     "BICYCLE_ALBEDO",
     "CAMERA_PRESETS",
     "CLOTHING",
+    "LEG_VIEWS",
     "OUTPUTS",
     "SCENES",
     "SYNTH_SCENES",
@@ -55,5 +58,7 @@ __all__ = [
     "default_model_path",
     "make_scene",
     "make_synthesizer",
+    "parse_rig_views",
+    "write_rig_sequence",
     "write_sequence",
 ]

@@ -284,6 +284,10 @@ def make_scene(scene: str, model: ArticulatedModel, cadence_rpm: float = 60.0,
     return PedalScene(model, params or defaults, **names)
 
 
+#: Camera placements of the two-link scenes (:func:`cycling_camera`).
+LEG_VIEWS = ("side", "oblique", "front", "otherside")
+
+
 def _look_at(center: np.ndarray, target: np.ndarray) -> np.ndarray:
     """cam_T_world of a camera at ``center`` looking at ``target``, image up = world +Z."""
     z = target - center
@@ -306,7 +310,10 @@ def cycling_camera(scene: PedalScene, view: str = "side", width: int = 640, heig
     The camera looks at the centre of the box spanned by the meshes over one crank turn.
     ``side``: optical axis along +Y (the crank axis), horizontal. ``oblique``: turned by
     ``oblique_yaw_deg`` about the vertical towards the front of the bike and raised by
-    ``oblique_pitch_deg``. Zero lens distortion; ``fx = fy = focal_640 · width / 640``.
+    ``oblique_pitch_deg``. ``front``: in front of the bike (+X), looking back along -X;
+    ``otherside``: on the left of the bike (+Y), looking along -Y (the second camera of a rig,
+    docs/rig.md; nothing hides the leg in these one-leg scenes). Zero lens distortion;
+    ``fx = fy = focal_640 · width / 640``.
 
     Returns
     -------
@@ -315,8 +322,8 @@ def cycling_camera(scene: PedalScene, view: str = "side", width: int = 640, heig
     info : dict
         The placement numbers (for meta.json).
     """
-    if view not in ("side", "oblique"):
-        raise ValueError(f"unknown view {view!r}; expected 'side' or 'oblique'")
+    if view not in LEG_VIEWS:
+        raise ValueError(f"unknown view {view!r}; expected one of {', '.join(LEG_VIEWS)}")
     period = 60.0 / scene.params.cadence_rpm
     wTm, q = scene.poses(np.linspace(0.0, period, 37)[:-1])
     model = scene.model
@@ -324,7 +331,8 @@ def cycling_camera(scene: PedalScene, view: str = "side", width: int = 640, heig
                                                  q[i])
                           for i in range(len(q)) for name in model.part_names])
     target = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
-    yaw = np.deg2rad(oblique_yaw_deg) if view == "oblique" else 0.0
+    yaw = np.deg2rad({"oblique": oblique_yaw_deg, "front": 90.0, "otherside": 180.0}.get(
+        view, 0.0))
     pitch = np.deg2rad(oblique_pitch_deg) if view == "oblique" else 0.0
     # from the target towards the camera: -Y (right side), turned forward (+X) and up
     back = np.array([np.sin(yaw) * np.cos(pitch), -np.cos(yaw) * np.cos(pitch), np.sin(pitch)])

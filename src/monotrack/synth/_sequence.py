@@ -26,7 +26,7 @@ from monotrack.datasets import shipped_model_path
 from monotrack.errors import InputError
 from monotrack.model import ArticulatedModel, load_model
 from monotrack.render import lambert_shading, render
-from monotrack.synth._scenes import SCENES, PedalScene, cycling_camera, make_scene
+from monotrack.synth._scenes import LEG_VIEWS, SCENES, PedalScene, cycling_camera, make_scene
 from monotrack.synth._texture import SolidTexture
 from monotrack.transforms import rvec_tvec_from_pose3
 
@@ -97,7 +97,9 @@ class SynthConfig:
         Pixels.
     cadence_rpm : float
         The two-link scenes' constant cadence (the cyclist's is ``cadence_range``).
-    view : {"side", "oblique"}
+    view : {"side", "oblique", "front", "otherside"}
+        Where the camera is (:func:`~monotrack.synth.cycling_camera`; the cyclist: side or
+        oblique).
     noise_sigma : float
         Standard deviation of the additive Gaussian sensor noise, grey levels.
     blur : bool
@@ -209,8 +211,10 @@ class SynthConfig:
         if self.scene not in SYNTH_SCENES:
             raise InputError(f"expected one of {list(SYNTH_SCENES)}, got {self.scene!r}", None,
                              "scene")
-        if self.view not in ("side", "oblique"):
-            raise InputError(f"expected 'side' or 'oblique', got {self.view!r}", None, "view")
+        views = ("side", "oblique") if self.scene == "cyclist" else LEG_VIEWS
+        if self.view not in views:
+            raise InputError(f"expected one of {', '.join(views)} for scene {self.scene!r}, "
+                             f"got {self.view!r}", None, "view")
         if self.output not in OUTPUTS:
             raise InputError(f"expected one of {list(OUTPUTS)}, got {self.output!r}", None,
                              "output")

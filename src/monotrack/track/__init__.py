@@ -27,6 +27,7 @@ from monotrack.track._run import (
     smooth_tracked,
     track_video,
 )
+from monotrack.track._rig import smooth_rig, track_rig
 from monotrack.track._tracker import (
     FrameResult,
     TrackedSurfacePoint,
@@ -51,6 +52,8 @@ __all__ = [
     "draw_overlay",
     "load_matches",
     "save_matches",
+    "smooth_rig",
     "smooth_tracked",
+    "track_rig",
     "track_video",
 ]
