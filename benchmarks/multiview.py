@@ -5,14 +5,20 @@
 
 For each rig and seed: `monotrack synth --scene cycling-leg --rig R` (lossless FFV1, 60 fps),
 then `monotrack track cam0 cam1 --rig rig.json` (each view tracked by the monocular tracker,
-then one joint batch of all views' stored matches: docs/rig.md), and for the same camera 0
+then one joint batch of all views' stored matches, texture points as landmarks: docs/rig.md),
+the same joint batch with the texture points fixed, the joint front end (`--front-end joint`:
+both views matched around the shared prediction, one graph per frame; its filter and its joint
+batch), and for the same camera 0
 alone its monocular filter (the view folder) and the monocular batch smoother (`monotrack
 smooth`, texture points as landmarks). Every estimate is compared with the truth **in camera
 0's frame** (the rig's world poses carried there with rig.json's cam_T_world): RMSE of the knee
 DOFs, of the root rotation and of its part about the thigh's long axis (root frame z), of the
 root translation (x, y, depth z, mm), and the mean NEES of the 9-dimensional pose (Pose3 local
 coordinates + 3 DOFs; expected 9, 95 % interval of one frame [2.70, 19.02]) with the fraction
-of frames inside that interval. One table, measured in one run.
+of frames inside that interval. "seconds": the whole `track --rig` (both views' tracking and
+the joint batch; for the joint front end likewise), `monotrack smooth`, and the fixed-points
+joint batch. One table, measured in
+one run.
 """
 
 from __future__ import annotations
@@ -30,6 +36,8 @@ from monotrack.camera import load_rig
 from monotrack.evaluate import evaluate_poses
 from monotrack.io import read_pose_csv
 from monotrack.io._poses import PoseTable
+from monotrack.track import smooth_rig
+from monotrack.track._rig import view_folder_names
 
 PY = [sys.executable, "-m", "monotrack"]
 NEES_95 = (2.700, 19.023)  # chi-square, 9 degrees of freedom
@@ -116,9 +124,34 @@ def run_one(work: Path, rig_views: str, seed: int, frames: int) -> list[tuple[st
     rows.append((f"camera 1 ({rig[1].name}) alone, filter, in its own frame",
                  _figures(o, truth1, np.load(other / "covariance.npy"), model), float("nan")))
     joint = read_pose_csv(out / "poses.csv", model.dof_names)
-    rows.append(("rig: joint batch of both views", _figures(
+    rows.append(("rig: joint batch of both views (landmarks; the default)", _figures(
         _in_camera(joint, rig[0].cam_T_world), truth, np.load(out / "covariance.npy"), model),
         t_rig))
+    t0 = time.perf_counter()
+    fixed = out / "joint_fixed_points"
+    smooth_rig([out / n for n in view_folder_names(rig)], rig, model, fixed, progress=False,
+               landmarks=False)
+    t_fixed = time.perf_counter() - t0
+    jf = read_pose_csv(fixed / "poses.csv", model.dof_names)
+    rows.append(("rig: joint batch, texture points fixed (`smooth-rig --no-landmarks`)",
+                 _figures(_in_camera(jf, rig[0].cam_T_world), truth,
+                          np.load(fixed / "covariance.npy"), model), t_fixed))
+    # the joint front end: both views matched around the shared prediction, one graph a frame
+    outj = work / f"{rig_views}_s{seed}_joint"
+    t0 = time.perf_counter()
+    _run(["track", *[str(seq / f"cam{i}" / "video.avi") for i in range(len(rig))],
+          "--rig", str(seq / "rig.json"), "--model", str(seq / "cam0" / "model"),
+          "--init", str(seq / "init.json"), "--out", str(outj), "--front-end", "joint",
+          "--quiet"])
+    t_joint = time.perf_counter() - t0
+    jv = outj / "view0_side"  # the joint filter, carried into camera 0's frame
+    rows.append(("rig, joint front end: its filter (`--front-end joint`)",
+                 _figures(read_pose_csv(jv / "poses.csv", model.dof_names), truth,
+                          np.load(jv / "covariance.npy"), model), float("nan")))
+    jj = read_pose_csv(outj / "poses.csv", model.dof_names)
+    rows.append(("rig, joint front end, then the joint batch (landmarks)",
+                 _figures(_in_camera(jj, rig[0].cam_T_world), truth,
+                          np.load(outj / "covariance.npy"), model), t_joint))
     return rows
 
 

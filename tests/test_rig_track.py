@@ -47,9 +47,10 @@ def test_synth_rig_writes_views_rig_and_world_truth(rig_seq):
     assert (rig_seq / "init.json").read_text() == (rig_seq / "cam0" / "init.json").read_text()
 
 
-def test_track_with_a_rig_and_a_camera_that_drops_out(rig_seq, tmp_path, capsys):
+@pytest.mark.parametrize("front_end", ["views", "joint"])
+def test_track_with_a_rig_and_a_camera_that_drops_out(rig_seq, tmp_path, capsys, front_end):
     """Camera 1 loses the leg for three frames; camera 0 carries them, every frame of the joint
-    solve is tracked, in the world frame, close to the truth."""
+    solve is tracked, in the world frame, close to the truth (both front ends)."""
     seq = tmp_path / "seq"
     shutil.copytree(rig_seq, seq)
     import cv2
@@ -62,13 +63,15 @@ def test_track_with_a_rig_and_a_camera_that_drops_out(rig_seq, tmp_path, capsys)
     out = tmp_path / "track"
     assert main(["track", str(seq / "cam0" / "frames"), str(frames1), "--rig",
                  str(seq / "rig.json"), "--model", str(seq / "cam0" / "model"), "--init",
-                 str(seq / "init.json"), "--out", str(out), "--quiet"]) == 0
+                 str(seq / "init.json"), "--out", str(out), "--front-end", front_end,
+                 "--quiet"]) == 0
     model = load_model(seq / "cam0" / "model")
     view1 = read_pose_csv(out / "view1_front" / "poses.csv", model.dof_names)
     st1 = dict(zip(view1.frame.tolist(), view1.extra["status"]))
     assert all(st1[f] != "tracked" for f in DROPPED)
     meta = json.loads((out / "track.json").read_text())
     assert meta["frame"].startswith("world")
+    assert meta["texture_points"] == "landmarks"  # the default joint solve
     used = meta["frames_used_per_view"]
     assert used["side"] == FRAMES and used["front"] <= FRAMES - len(DROPPED)
     joint = read_pose_csv(out / "poses.csv", model.dof_names)

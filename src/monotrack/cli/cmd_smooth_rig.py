@@ -18,6 +18,9 @@ def register(sub) -> None:
     p.add_argument("--rig", required=True, metavar="RIG_JSON", help="rig.json")
     p.add_argument("--model", required=True, help="model.json or its folder")
     p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--no-landmarks", action="store_true",
+                   help="keep the texture points at the model coordinates each view's filter "
+                        "gave them (default: landmark variables, docs/rig.md)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -25,8 +28,9 @@ def register(sub) -> None:
 def _print(joint: dict) -> None:
     s = joint["status"]
     used = ", ".join(f"{n} {c}" for n, c in joint["frames_used_per_view"].items())
+    how = "texture points as landmarks" if joint.get("landmarks") else "texture points fixed"
     print(f"solved {joint['frames']} frames from all views ({s['tracked']} tracked, "
-          f"{s['predicted']} predicted, {s['lost']} lost; frames measured per view: {used}) "
+          f"{s['predicted']} predicted, {s['lost']} lost; frames measured per view: {used}; {how}) "
           f"in {joint['seconds']:.1f} s; wrote {joint['out']}/poses.csv (world frame)")
 
 
@@ -41,7 +45,7 @@ def run(args) -> int:
                          f"({', '.join(rig.names)})", args.rig, "cameras")
     model = load_model(args.model)
     _print(smooth_rig(args.tracked, rig, model, args.out, progress=not args.quiet,
-                      rig_path=args.rig))
+                      rig_path=args.rig, landmarks=False if args.no_landmarks else None))
     return 0
 
 
@@ -77,7 +81,7 @@ def run_track_rig(args) -> int:
     init = read_init(args.init, model.dof_names)
     summary = track_rig(videos, rig, model, init, args.out, fps=args.fps, start=args.start,
                         end=args.end, config=config, progress=not args.quiet,
-                        rig_path=args.rig)
+                        rig_path=args.rig, front_end=args.front_end or "views")
     for name, s in zip(rig.names, summary["views"]):
         st = s["status"]
         print(f"view {name}: {s['frames']} frames ({st['tracked']} tracked, "

@@ -18,6 +18,10 @@ def register(sub) -> None:
                    help="rig.json: two or more calibrated cameras, one VIDEO each; --init is "
                         "camera 0's first pose; poses.csv in the rig's world frame "
                         "(docs/rig.md)")
+    p.add_argument("--front-end", choices=["views", "joint"], default=None,
+                   help="with --rig: views (each camera tracked alone, then the joint batch; "
+                        "the default) or joint (every camera matched around the shared "
+                        "prediction, one graph per frame, then the joint batch)")
     p.add_argument("--config", metavar="RUN_FILE",
                    help="a run file (TOML, or a previous run's track.json) giving any of the "
                         "options below and a [tracker] table of settings; the flags given on "
@@ -198,6 +202,8 @@ def run(args) -> int:
         from monotrack.cli.cmd_smooth_rig import run_track_rig
 
         return run_track_rig(args)
+    if getattr(args, "front_end", None):
+        raise InputError("only with --rig", None, "--front-end")
     videos = args.video or []
     if len(videos) > 1:
         raise InputError(f"{len(videos)} videos given: several cameras need --rig rig.json",

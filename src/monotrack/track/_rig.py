@@ -57,7 +57,7 @@ def track_rig(videos, rig: Rig, model: ArticulatedModel, init: InitialPose, out:
               fps: float | None = None, start: int | None = None, end: int | None = None,
               config: TrackerConfig | None = None, progress: bool = True,
               detections: list | None = None, rig_path: str | Path | None = None,
-              views_only: bool = False) -> dict:
+              views_only: bool = False, front_end: str = "views") -> dict:
     """Track one body seen by a rig of cameras; write the world poses to ``out``.
 
     Parameters
@@ -87,6 +87,11 @@ def track_rig(videos, rig: Rig, model: ArticulatedModel, init: InitialPose, out:
         Recorded in ``track.json``.
     views_only : bool
         Track the views and stop (no joint solve).
+    front_end : {"views", "joint"}
+        ``views``: each view tracked by the monocular tracker, then the joint batch.
+        ``joint``: :class:`~monotrack.track._rig_tracker.RigTracker`, every view matched around
+        the shared prediction and solved in one graph per frame (no detections yet), then the
+        same joint batch.
 
     Returns
     -------
@@ -115,6 +120,28 @@ def track_rig(videos, rig: Rig, model: ArticulatedModel, init: InitialPose, out:
     off0 = rig[0].frame_offset
     world_T_model = rig[0].world_T_model(init.cam_T_model)
     k0 = (init.frame - off0) if start is None else int(start)
+    if front_end not in ("views", "joint"):
+        raise InputError(f"expected views or joint, got {front_end!r}", None, "--front-end")
+    if front_end == "joint":
+        from monotrack.track._rig_tracker import track_rig_joint
+
+        if detections is not None:
+            raise InputError("the joint front end takes no detections yet", None,
+                             "--detections")
+        if fps is None:
+            from monotrack.io import open_video
+
+            fps = open_video(videos[0]).fps
+        if not fps:
+            raise InputError("the frame rate is unknown: give --fps or the rig's fps",
+                             rig_path, "fps")
+        summaries = track_rig_joint(videos, rig, model, init, out, fps=fps, start=start,
+                                    end=end, config=config, progress=progress)
+        if views_only:
+            return {"views": summaries, "joint": None}
+        joint = smooth_rig([out / n for n in names], rig, model, out=out, progress=progress,
+                           rig_path=rig_path)
+        return {"views": summaries, "joint": joint}
     summaries = []
     for i, (rc, video) in enumerate(zip(rig.cameras, videos)):
         init_i = InitialPose(k0 + rc.frame_offset, rc.cam_T_model(world_T_model),
@@ -158,17 +185,21 @@ def _read_view(folder: Path, model: ArticulatedModel, rc, index: int) -> dict:
     filt = read_pose_csv(folder / ("poses.csv" if meta["mode"] == "filter"
                                    else "poses_filter.csv"), model.dof_names)
     status = filt.extra.get("status")
+    vcols = [c for c in filt.extra if c.startswith("v_")]
     frames = {}
     for i, f in enumerate(filt.frame):
         f = int(f)
         path = matches_dir / f"{f:05d}.npz"
-        pts, edges, _ = load_frame_matches(path, model)
+        pts, edges, tracks = load_frame_matches(path, model)
         kps = load_frame_keypoints(path, model)
         pose = filt.pose(i) if np.all(np.isfinite(filt.tvec[i])) and np.all(
             np.isfinite(filt.rvec[i])) and np.all(np.isfinite(filt.dofs[i])) else None
         frames[f - rc.frame_offset] = {
             "status": str(status[i]) if status is not None else "tracked",
-            "points": pts, "edges": edges, "keypoints": kps,
+            "points": pts, "edges": edges, "keypoints": kps, "tracks": tracks,
+            "view_frame": f, "cam_T_model": pose,
+            "velocity": np.array([filt.extra[c][i] for c in vcols], float)
+            if len(vcols) == 6 + model.n_dofs else np.zeros(6 + model.n_dofs),
             "world_T_model": None if pose is None else rc.world_T_model(pose),
             "dofs": None if pose is None else np.asarray(filt.dofs[i], float)}
     config = TrackerConfig(**{k: tuple(v) if isinstance(v, list) else v
@@ -184,7 +215,8 @@ USE_STATUSES = ("tracked",)
 
 def smooth_rig(tracked, rig: Rig, model: ArticulatedModel, out: str | Path, *,
                progress: bool = True, rig_path: str | Path | None = None,
-               use_statuses: tuple = USE_STATUSES, points: bool = True) -> dict:
+               use_statuses: tuple = USE_STATUSES, points: bool = True,
+               landmarks: bool | None = None) -> dict:
     """Solve one world pose per frame from the stored matches of every view of a rig (batch).
 
     Parameters
@@ -202,6 +234,12 @@ def smooth_rig(tracked, rig: Rig, model: ArticulatedModel, out: str | Path, *,
         The view frames whose matches are used (default :data:`USE_STATUSES`).
     points : bool
         Use the texture points (False: the limbs and keypoints alone).
+    landmarks : bool, optional
+        The texture points as landmark variables on the surface (each view's points its own
+        variables; :mod:`monotrack.track._landmarks`), solved by the Schur-complement LM; not
+        with keypoints. False: fixed at the model coordinates each view's filter gave them.
+        Default: landmarks when every stored point has its identity and no view has
+        keypoints (measured better on every figure of ``benchmarks/multiview.py``: docs/rig.md).
 
     Returns
     -------
@@ -239,9 +277,23 @@ def smooth_rig(tracked, rig: Rig, model: ArticulatedModel, out: str | Path, *,
         np.asarray(init["dofs"], float))
     accel = config.accel_sigmas(model.n_dofs)
     frames = sorted(set().union(*(v["frames"] for v in views)))
+    has_kp = any(fr["keypoints"] for v in views for fr in v["frames"].values())
+    has_ids = all(fr["tracks"] is not None for v in views for fr in v["frames"].values()
+                  if fr["points"])
+    if landmarks is None:
+        landmarks = points and has_ids and not has_kp
+    if landmarks:
+        if has_kp:
+            raise InputError("the landmark smoother does not take keypoints yet", tracked[0],
+                             "keypoint_name")
+        if not has_ids:
+            raise InputError("the stored matches have no point identities (point_id)",
+                             tracked[0], "point_id")
     est = SequenceEstimator(model.n_dofs, 1.0 / fps, accel, mode="batch", prior=prior)
     dest = output_dir(out, "--out")
     rows, used = {}, [0] * len(views)
+    lm_frames: list = []
+    info: dict = {}
     guess = (prior.pose, np.asarray(prior.dofs, float))
     bar = _Progress(len(frames), progress)
     t0 = _time.perf_counter()
@@ -268,6 +320,13 @@ def smooth_rig(tracked, rig: Rig, model: ArticulatedModel, out: str | Path, *,
                     cTm = rc.cam_T_model(guess[0])
                     f_i = []
                     pts = fr["points"] if points else []
+                    if landmarks:  # the factors are made by _solve_with_landmarks
+                        if len(pts) + len(fr["edges"]):
+                            used[i] += 1
+                            n_pts += len(pts)
+                            n_edges += len(fr["edges"])
+                            factors.append(None)
+                        continue
                     if len(pts) + len(fr["edges"]):
                         f_i += frame_factors(model, rc.camera, pts, fr["edges"], X(k),
                                              Q(k), v["config"].sigma_px, cam_T_model=cTm,
@@ -284,14 +343,21 @@ def smooth_rig(tracked, rig: Rig, model: ArticulatedModel, out: str | Path, *,
                         n_pts += len(pts)
                         n_edges += len(fr["edges"])
                         factors += f_i
-                est.add_frame(k, factors, initial_guess=guess)
+                if landmarks:
+                    lm_frames.append((k, best, guess))
+                else:
+                    est.add_frame(k, factors, initial_guess=guess)
                 status = ("tracked" if "tracked" in statuses and factors else
                           "lost" if statuses and all(s == "lost" for s in statuses) else
                           "predicted")
                 rows[k] = (status, n_pts, n_edges, float("nan"))
                 bar.update()
-            est.finalize()
-            res = est.results()
+            if landmarks:
+                res, info = _solve_with_landmarks(model, rig, views, lm_frames, prior, 1.0 / fps,
+                                                  accel, use_statuses)
+            else:
+                est.finalize()
+                res = est.results()
         finally:
             bar.close()
         _write_results(dest, model, res, fps, rows)
@@ -306,9 +372,126 @@ def smooth_rig(tracked, rig: Rig, model: ArticulatedModel, out: str | Path, *,
                                 "then one batch over all views' stored matches (docs/rig.md)",
                 "rig": rig.to_dict(), "rig_path": None if rig_path is None else str(rig_path),
                 "views": [str(t) for t in tracked], "use_statuses": list(use_statuses),
+                "texture_points": ("landmarks" if landmarks else "fixed") if points else "none",
+                **({"landmarks": info} if landmarks else {}),
                 "frames_used_per_view": dict(zip(rig.names, used)), "fps": fps,
                 "model_dofs": model.dof_names, "status": counts, "seconds": seconds,
                 "done": True}
         write_text(dest / "track.json", json.dumps(meta, indent=2) + "\n")
     return {"frames": len(res.frames), "seconds": seconds, "out": str(dest), "status": counts,
-            "frames_used_per_view": dict(zip(rig.names, used))}
+            "frames_used_per_view": dict(zip(rig.names, used)), "landmarks": bool(landmarks)}
+
+
+def _solve_with_landmarks(model, rig, views, lm_frames, prior, dt, accel, use_statuses):
+    """The joint batch with each view's texture points as landmark variables (rig frames in
+    ``lm_frames``: (k, the view frame the start came from, (world pose, dofs)))."""
+    import gtsam
+
+    from monotrack.solve._rig import InCamera
+    from monotrack.solve.motion import Q, V, X, frame_keys, motion_factor
+    from monotrack.track._estimator import FrameState, SequenceResult, _gaussian_prior_factor
+    from monotrack.track._landmarks import (
+        LANDMARK_SIGMA,
+        L,
+        LandmarkFrameError,
+        frame_covariances,
+        schur_levenberg_marquardt,
+        tangent_bases,
+    )
+
+    k = model.n_dofs
+    dims = [6] + ([k] if k else []) + [6 + k]
+    stride = 1 << 36  # landmark ids of view i: i * stride + the view's own id
+    lms: dict[int, list] = {}
+    for i, v in enumerate(views):
+        for fr in v["frames"].values():
+            if fr["status"] not in use_statuses or not fr["points"]:
+                continue
+            ids, born, normals = fr["tracks"]
+            for m, j, b, n in zip(fr["points"], ids, born, normals):
+                key = i * stride + int(j)
+                if key not in lms:
+                    lms[key] = [i, model.part_index(m.part), np.asarray(m.point_model, float),
+                                np.asarray(n, float), int(b), None]
+    # birth pixels: the projection of p0 at the view's own estimate of the birth frame
+    for key, lm in lms.items():
+        i = lm[0]
+        rc = rig[i]
+        born = lm[4] - rc.frame_offset
+        fr = views[i]["frames"].get(born)
+        if fr is None or fr["cam_T_model"] is None:
+            continue
+        kin = model.kinematics(fr["cam_T_model"], fr["dofs"])
+        pix, ok = rc.camera.project(model.points_cam(kin, np.array([lm[1]]), lm[2][None]))
+        if bool(ok[0]) and np.all(np.isfinite(pix[0])):
+            lm[5] = pix[0]
+    births: dict[tuple[int, int], list[int]] = {}
+    for key, lm in lms.items():
+        if lm[5] is not None:
+            births.setdefault((lm[0], lm[4] - rig[lm[0]].frame_offset), []).append(key)
+    lm_noise = gtsam.noiseModel.Isotropic.Sigma(2, LANDMARK_SIGMA)
+    bases = {key: tangent_bases(lm[3][None])[0] for key, lm in lms.items()}
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    seen: set[int] = set()
+    prev = None
+    for idx, (f, best, (pose, dofs)) in enumerate(lm_frames):
+        keys = frame_keys(f, k)
+        vel = best["velocity"] if best is not None else np.zeros(6 + k)
+        values.insert(X(f), pose)
+        if k:
+            values.insert(Q(f), np.asarray(dofs, float))
+        values.insert(V(f), np.nan_to_num(np.asarray(vel, float)))
+        if prev is None:
+            graph.push_back(_gaussian_prior_factor(keys, dims, prior))
+        else:
+            graph.push_back(motion_factor(prev, f, k, (f - prev) * dt, accel))
+        prev = f
+        for i, (v, rc) in enumerate(zip(views, rig.cameras)):
+            fr = v["frames"].get(f)
+            obs, pix, parts, p0, B = [], [], [], [], []
+            edges = []
+            if fr is not None and fr["status"] in use_statuses:
+                edges = fr["edges"]
+                if fr["points"]:
+                    for m, j in zip(fr["points"], fr["tracks"][0]):
+                        obs.append(i * stride + int(j))
+                        pix.append(np.asarray(m.pixel, float))
+            for key in births.get((i, f), []):
+                obs.append(key)
+                pix.append(lms[key][5])
+            if not obs and not edges:
+                continue
+            for key in obs:
+                if key not in seen:
+                    seen.add(key)
+                    values.insert(L(key), np.zeros(2))
+                    graph.push_back(gtsam.PriorFactorVector(L(key), np.zeros(2), lm_noise))
+                parts.append(lms[key][1])
+                p0.append(lms[key][2])
+                B.append(bases[key])
+            err = LandmarkFrameError(model, rc.camera, np.array(parts, int),
+                                     np.array(p0, float).reshape(-1, 3),
+                                     np.array(B, float).reshape(-1, 3, 2),
+                                     np.array(pix, float).reshape(-1, 2), list(edges),
+                                     v["config"].sigma_px, rc.cam_T_model(pose),
+                                     np.asarray(dofs, float))
+            fkeys = [X(f)] + ([Q(f)] if k else []) + [L(key) for key in obs]
+            graph.push_back(gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(err.n_rows),
+                                               gtsam.KeyVector(fkeys),
+                                               InCamera(err, rc.cam_T_world_pose, X(f))))
+    fl = [f for f, _, _ in lm_frames]
+    lm_keys = [L(key) for key in sorted(seen)]
+    result, info = schur_levenberg_marquardt(graph, values, fl, k, lm_keys)
+    covs = frame_covariances(graph, result, fl, k, lm_keys)
+    states = [FrameState(result.atPose3(X(f)), np.asarray(result.atVector(Q(f)), float)
+                         if k else np.zeros(0), np.asarray(result.atVector(V(f)), float), c)
+              for f, c in zip(fl, covs)]
+    m = len(fl)
+    res = SequenceResult(
+        frames=np.asarray(fl, dtype=int), poses=[s_.pose for s_ in states],
+        dofs=np.array([s_.dofs for s_ in states]).reshape(m, k),
+        velocities=np.array([s_.velocity for s_ in states]).reshape(m, 6 + k),
+        covariances=np.array([s_.covariance for s_ in states]).reshape(m, 12 + 2 * k,
+                                                                          12 + 2 * k),
+        status=["measured"] * m, mode="batch")
+    return res, {"n_landmarks": len(seen), **{a: b for a, b in info.items()}}
