@@ -12,11 +12,11 @@ import pytest
 import trimesh
 
 from conftest import CAMERA, CAMERA_DIST, TOL
-from monotrack.camera import Camera, Rig, RigCamera, load_rig, save_rig
+from monotrack.camera import Rig, RigCamera, load_rig, save_rig
 from monotrack.errors import InputError
 from monotrack.model import ArticulatedModel, Dof, Part
 from monotrack.solve import EdgeMatch, KeypointMatch, frame_factors, keypoint_factors
-from monotrack.solve._scenario import make_scenario, perturb, synthetic_matches
+from monotrack.solve._scenario import make_scenario, synthetic_matches
 
 X, Q = gtsam.symbol("x", 0), gtsam.symbol("q", 0)
 
@@ -302,9 +302,10 @@ def test_two_views_recover_the_axial_rotation_one_view_cannot():
     """A bent leg of two cylinders seen by its limbs only (a silhouette). Turned about the
     thigh's own axis, the shank swings across the side camera's optical axis: the side view sees
     that turn only through perspective (the near-gauge of docs/motion.md) while the front view
-    sees it across its image. The side view alone leaves the axial rotation several times less
-    certain than both views (11.8 against 0.32 deg here); both views recover a 3 deg axial error exactly from noise-free
-    limbs; the extrinsics applied the wrong way round do not fit the same truth."""
+    sees it across its image. The side view alone leaves the axial rotation over ten times less
+    certain than both views (11.8 against 0.32 deg here); both views recover a 3 deg axial
+    error exactly from noise-free limbs; the extrinsics applied the wrong way round do not fit
+    the same truth."""
     model = bent_leg_model()
     rig = two_camera_rig()
     truth, q = gtsam.Pose3(), np.array([FLEXION])
