@@ -166,8 +166,8 @@ def main() -> None:
     print(f"{frames} frames at 60 fps per camera; errors in camera 0's frame (camera 1's own "
           "row: in its frame); RMSE\n")
     print("| rig | seed | estimate | tracked | knee flexion (°) | knee int. rot. (°) | "
-          "varus-valgus (°) | root rotation (°) | thigh axial (°; mean) | x / y / depth z (mm) | "
-          "NEES (9): mean, % in 95 % | seconds |")
+          "varus-valgus (°) | root rotation (°) | thigh axial (°; mean) | "
+          "x / y / depth z (mm) | NEES (9): mean, % in 95 % | seconds |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in args.rigs:
         for s in args.seeds:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -47,24 +48,52 @@ def test_synth_rig_writes_views_rig_and_world_truth(rig_seq):
     assert (rig_seq / "init.json").read_text() == (rig_seq / "cam0" / "init.json").read_text()
 
 
-@pytest.mark.parametrize("front_end", ["views", "joint"])
-def test_track_with_a_rig_and_a_camera_that_drops_out(rig_seq, tmp_path, capsys, front_end):
-    """Camera 1 loses the leg for three frames; camera 0 carries them, every frame of the joint
-    solve is tracked, in the world frame, close to the truth (both front ends)."""
-    seq = tmp_path / "seq"
-    shutil.copytree(rig_seq, seq)
+def _background(frames: Path):
     import cv2
 
+    image = cv2.imread(str(frames / "00000.png"), cv2.IMREAD_GRAYSCALE)
+    image[:] = np.median(image)  # the plain background, no leg
+    return image
+
+
+@pytest.fixture(scope="module")
+def blanked_seq(rig_seq, tmp_path_factory):
+    """The rig sequence with camera 1's frames DROPPED replaced by the empty background."""
+    import cv2
+
+    seq = tmp_path_factory.mktemp("blanked") / "seq"
+    shutil.copytree(rig_seq, seq)
     frames1 = seq / "cam1" / "frames"
-    background = cv2.imread(str(frames1 / "00000.png"), cv2.IMREAD_GRAYSCALE)
-    background[:] = np.median(background)  # the plain background, no leg
+    background = _background(frames1)
     for f in DROPPED:
         cv2.imwrite(str(frames1 / f"{f:05d}.png"), background)
-    out = tmp_path / "track"
-    assert main(["track", str(seq / "cam0" / "frames"), str(frames1), "--rig",
-                 str(seq / "rig.json"), "--model", str(seq / "cam0" / "model"), "--init",
-                 str(seq / "init.json"), "--out", str(out), "--front-end", front_end,
-                 "--quiet"]) == 0
+    return seq
+
+
+def _track(seq, frames1, rig_json, out, front_end) -> None:
+    assert main(["track", str(seq / "cam0" / "frames"), str(frames1), "--rig", str(rig_json),
+                 "--model", str(seq / "cam0" / "model"), "--init", str(seq / "init.json"),
+                 "--out", str(out), "--front-end", front_end, "--quiet"]) == 0
+
+
+@pytest.fixture(scope="module")
+def joint_run(blanked_seq, tmp_path_factory):
+    out = tmp_path_factory.mktemp("joint") / "track"
+    _track(blanked_seq, blanked_seq / "cam1" / "frames", blanked_seq / "rig.json", out, "joint")
+    return out
+
+
+@pytest.mark.parametrize("front_end", ["views", "joint"])
+def test_track_with_a_rig_and_a_camera_that_drops_out(blanked_seq, joint_run, tmp_path, capsys,
+                                                      front_end):
+    """Camera 1 loses the leg for three frames; camera 0 carries them, every frame of the joint
+    solve is tracked, in the world frame, close to the truth (both front ends)."""
+    seq = blanked_seq
+    if front_end == "joint":
+        out = joint_run
+    else:
+        out = tmp_path / "track"
+        _track(seq, seq / "cam1" / "frames", seq / "rig.json", out, front_end)
     model = load_model(seq / "cam0" / "model")
     view1 = read_pose_csv(out / "view1_front" / "poses.csv", model.dof_names)
     st1 = dict(zip(view1.frame.tolist(), view1.extra["status"]))
@@ -92,6 +121,32 @@ def test_track_with_a_rig_and_a_camera_that_drops_out(rig_seq, tmp_path, capsys,
                  str(seq / "rig.json"), "--model", str(seq / "cam0" / "model"), "--out",
                  str(tmp_path / "again"), "--quiet"]) == 0
     assert (tmp_path / "again" / "poses.csv").read_bytes() == (out / "poses.csv").read_bytes()
+
+
+def test_frame_offsets(blanked_seq, joint_run, tmp_path):
+    """Camera 1's video starting two frames earlier (two extra frames before the first, its
+    frames renumbered), with ``frame_offset: 2`` in rig.json: the same joint result to the
+    byte, its view folder in its own numbering."""
+    import cv2
+
+    shifted = tmp_path / "cam1_frames"
+    shifted.mkdir()
+    background = _background(blanked_seq / "cam1" / "frames")
+    for f in (0, 1):
+        cv2.imwrite(str(shifted / f"{f:05d}.png"), background)
+    for f in range(FRAMES):
+        shutil.copyfile(blanked_seq / "cam1" / "frames" / f"{f:05d}.png",
+                        shifted / f"{f + 2:05d}.png")
+    d = json.loads((blanked_seq / "rig.json").read_text())
+    d["cameras"][1]["frame_offset"] = 2
+    (tmp_path / "rig.json").write_text(json.dumps(d))
+    out = tmp_path / "track"
+    _track(blanked_seq, shifted, tmp_path / "rig.json", out, "joint")
+    assert (out / "poses.csv").read_bytes() == (joint_run / "poses.csv").read_bytes()
+    model = load_model(blanked_seq / "cam0" / "model")
+    view1 = read_pose_csv(out / "view1_front" / "poses.csv", model.dof_names)
+    assert list(view1.frame) == list(range(2, FRAMES + 2))
+    assert (out / "view1_front" / "matches" / f"{FRAMES + 1:05d}.npz").is_file()
 
 
 def test_track_rig_bad_input(rig_seq, tmp_path, capsys):
