@@ -149,7 +149,7 @@ def test_frame_offsets(blanked_seq, joint_run, tmp_path):
     assert (out / "view1_front" / "matches" / f"{FRAMES + 1:05d}.npz").is_file()
 
 
-def test_track_rig_bad_input(rig_seq, tmp_path, capsys):
+def test_track_rig_bad_input(rig_seq, joint_run, tmp_path, capsys):
     base = ["--model", str(rig_seq / "cam0" / "model"), "--init", str(rig_seq / "init.json"),
             "--out", str(tmp_path / "o"), "--quiet"]
     v0, v1 = str(rig_seq / "cam0" / "frames"), str(rig_seq / "cam1" / "frames")
@@ -166,16 +166,19 @@ def test_track_rig_bad_input(rig_seq, tmp_path, capsys):
     assert main(["track", v0, v1, "--camera", str(rig_seq / "cam0" / "camera.json"),
                  *base]) == 2
     assert "--rig" in capsys.readouterr().err
-    # the cameras swapped: camera 0's video has camera 1's size? (same size here) — a rig
-    # whose camera differs from a tracked folder's is refused by smooth-rig, naming the field
+    # smooth-rig: a folder count other than the rig's; a rig whose camera is not the one a
+    # folder was tracked with (naming that folder's track.json and the field)
+    views = [str(joint_run / "view0_side"), str(joint_run / "view1_front")]
+    assert main(["smooth-rig", views[0], "--rig", rig, "--model",
+                 str(rig_seq / "cam0" / "model"), "--out", str(tmp_path / "o2")]) == 2
+    assert "1 tracked folders for a rig of 2 cameras" in capsys.readouterr().err
     d = json.loads((rig_seq / "rig.json").read_text())
     d["cameras"][1]["fx"] = 901.0
     (tmp_path / "rig2.json").write_text(json.dumps(d))
-    (tmp_path / "fake").mkdir()
-    assert main(["smooth-rig", str(tmp_path / "fake"), "--rig", str(tmp_path / "rig2.json"),
-                 "--model", str(rig_seq / "cam0" / "model"), "--out",
-                 str(tmp_path / "o2")]) == 2
-    assert "1 tracked folders for a rig of 2 cameras" in capsys.readouterr().err
+    assert main(["smooth-rig", *views, "--rig", str(tmp_path / "rig2.json"), "--model",
+                 str(rig_seq / "cam0" / "model"), "--out", str(tmp_path / "o3")]) == 2
+    err = capsys.readouterr().err
+    assert str(joint_run / "view1_front" / "track.json") in err and "camera:" in err
     # a bad rig.json: one line naming the file and field
     d = json.loads((rig_seq / "rig.json").read_text())
     d["cameras"][1]["cam_T_world"][0][0] = 2.0
@@ -183,6 +186,18 @@ def test_track_rig_bad_input(rig_seq, tmp_path, capsys):
     assert main(["track", v0, v1, "--rig", str(tmp_path / "bad.json"), *base]) == 2
     err = capsys.readouterr().err
     assert "bad.json" in err and "cameras[1].cam_T_world" in err
+    # cameras at different frame rates, and options a rig run does not take yet
+    d = json.loads((rig_seq / "rig.json").read_text())
+    d["cameras"][1]["fps"] = 30.0
+    (tmp_path / "rates.json").write_text(json.dumps(d))
+    assert main(["track", v0, v1, "--rig", str(tmp_path / "rates.json"), *base]) == 2
+    assert "frame rates differ" in capsys.readouterr().err
+    assert main(["track", v0, v1, "--rig", rig, "--overlay", str(tmp_path / "o.mp4"),
+                 *base]) == 2
+    assert "--overlay" in capsys.readouterr().err
+    assert main(["track", v0, "--front-end", "joint", "--camera",
+                 str(rig_seq / "cam0" / "camera.json"), *base]) == 2
+    assert "--front-end: only with --rig" in capsys.readouterr().err
     # synth: an unknown or repeated view
     assert main(["synth", "--rig", "side+top", "--out", str(tmp_path / "s"), "--quiet"]) == 2
     assert "--rig" in capsys.readouterr().err
