@@ -4,20 +4,22 @@
         --seeds 0 1 --seconds 3
 
 For each rig and seed: `monotrack synth --scene cycling-leg --rig R` (lossless FFV1, 60 fps),
-then `monotrack track cam0 cam1 --rig rig.json` (each view tracked by the monocular tracker,
-then one joint batch of all views' stored matches, texture points as landmarks: docs/rig.md),
-the same joint batch with the texture points fixed, the joint front end (`--front-end joint`:
-both views matched around the shared prediction, one graph per frame; its filter and its joint
-batch), and for the same camera 0
+then `monotrack track cam0 cam1 --rig rig.json` (the default joint front end: both views
+matched around the shared prediction, one graph per frame; its filter, and the joint batch of
+all views' stored matches with the texture points as landmarks: docs/rig.md), the same with
+`--front-end views` (each view tracked by the monocular tracker, then the joint batch; also
+with the texture points fixed, `smooth-rig --no-landmarks`), and for the same camera 0
 alone its monocular filter (the view folder) and the monocular batch smoother (`monotrack
 smooth`, texture points as landmarks). Every estimate is compared with the truth **in camera
 0's frame** (the rig's world poses carried there with rig.json's cam_T_world): RMSE of the knee
 DOFs, of the root rotation and of its part about the thigh's long axis (root frame z), of the
 root translation (x, y, depth z, mm), and the mean NEES of the 9-dimensional pose (Pose3 local
 coordinates + 3 DOFs; expected 9, 95 % interval of one frame [2.70, 19.02]) with the fraction
-of frames inside that interval. "seconds": the whole `track --rig` (both views' tracking and
-the joint batch; for the joint front end likewise), `monotrack smooth`, and the fixed-points
-joint batch. One table, measured in
+of frames inside that interval. With `--drop-camera1 A:B` camera 1's frames A to B − 1 are
+replaced by its empty background (occlusion, a failed camera) and both front ends track that
+(`python benchmarks/multiview.py --work /tmp/mv --rigs side+front --seeds 0 --drop-camera1
+60:90`). "seconds": the whole `track --rig` (both views' tracking and
+the joint batch), `monotrack smooth`, and the fixed-points joint batch. One table, measured in
 one run.
 """
 
@@ -102,7 +104,8 @@ def run_one(work: Path, rig_views: str, seed: int, frames: int) -> list[tuple[st
     t0 = time.perf_counter()
     _run(["track", *[str(seq / f"cam{i}" / "video.avi") for i in range(len(rig))],
           "--rig", str(seq / "rig.json"), "--model", str(seq / "cam0" / "model"),
-          "--init", str(seq / "init.json"), "--out", str(out), "--quiet"])
+          "--init", str(seq / "init.json"), "--out", str(out), "--front-end", "views",
+          "--quiet"])
     t_rig = time.perf_counter() - t0
     t0 = time.perf_counter()
     view0 = out / "view0_side"
@@ -124,7 +127,7 @@ def run_one(work: Path, rig_views: str, seed: int, frames: int) -> list[tuple[st
     rows.append((f"camera 1 ({rig[1].name}) alone, filter, in its own frame",
                  _figures(o, truth1, np.load(other / "covariance.npy"), model), float("nan")))
     joint = read_pose_csv(out / "poses.csv", model.dof_names)
-    rows.append(("rig: joint batch of both views (landmarks; the default)", _figures(
+    rows.append(("rig, views front end, then the joint batch (landmarks)", _figures(
         _in_camera(joint, rig[0].cam_T_world), truth, np.load(out / "covariance.npy"), model),
         t_rig))
     t0 = time.perf_counter()
@@ -133,7 +136,7 @@ def run_one(work: Path, rig_views: str, seed: int, frames: int) -> list[tuple[st
                landmarks=False)
     t_fixed = time.perf_counter() - t0
     jf = read_pose_csv(fixed / "poses.csv", model.dof_names)
-    rows.append(("rig: joint batch, texture points fixed (`smooth-rig --no-landmarks`)",
+    rows.append(("rig, views front end, joint batch with the texture points fixed",
                  _figures(_in_camera(jf, rig[0].cam_T_world), truth,
                           np.load(fixed / "covariance.npy"), model), t_fixed))
     # the joint front end: both views matched around the shared prediction, one graph a frame
@@ -141,17 +144,60 @@ def run_one(work: Path, rig_views: str, seed: int, frames: int) -> list[tuple[st
     t0 = time.perf_counter()
     _run(["track", *[str(seq / f"cam{i}" / "video.avi") for i in range(len(rig))],
           "--rig", str(seq / "rig.json"), "--model", str(seq / "cam0" / "model"),
-          "--init", str(seq / "init.json"), "--out", str(outj), "--front-end", "joint",
-          "--quiet"])
+          "--init", str(seq / "init.json"), "--out", str(outj), "--quiet"])
     t_joint = time.perf_counter() - t0
     jv = outj / "view0_side"  # the joint filter, carried into camera 0's frame
-    rows.append(("rig, joint front end: its filter (`--front-end joint`)",
+    rows.append(("rig, joint front end (the default): its filter",
                  _figures(read_pose_csv(jv / "poses.csv", model.dof_names), truth,
                           np.load(jv / "covariance.npy"), model), float("nan")))
     jj = read_pose_csv(outj / "poses.csv", model.dof_names)
-    rows.append(("rig, joint front end, then the joint batch (landmarks)",
+    rows.append(("rig, joint front end, then the joint batch (landmarks): the default",
                  _figures(_in_camera(jj, rig[0].cam_T_world), truth,
                           np.load(outj / "covariance.npy"), model), t_joint))
+    return rows
+
+
+def run_dropout(work: Path, rig_views: str, seed: int, frames: int, drop: tuple[int, int]
+                ) -> list[tuple[str, dict, float]]:
+    """Camera 1's frames ``drop[0] <= f < drop[1]`` replaced by its empty background (the leg
+    gone: an occlusion or a failed camera); both front ends on it."""
+    import cv2
+
+    from monotrack.io import open_video
+
+    seq = work / f"{rig_views}_s{seed}"
+    if not (seq / "rig.json").exists():
+        _run(["synth", "--scene", "cycling-leg", "--rig", rig_views, "--frames", str(frames),
+              "--seed", str(seq.name.split("_s")[-1]), "--format", "ffv1", "--out", str(seq),
+              "--quiet"])
+    rig = load_rig(seq / "rig.json")
+    model = load_model(seq / "cam0" / "model")
+    truth = read_pose_csv(seq / "cam0" / "truth.csv", model.dof_names)
+    blanked = work / f"{rig_views}_s{seed}_cam1_dropped_{drop[0]}_{drop[1]}"
+    if not blanked.exists():
+        blanked.mkdir()
+        for f, img in open_video(seq / "cam1" / "video.avi").frames():
+            if drop[0] <= f < drop[1]:
+                img = np.full_like(img, int(np.median(img)))
+            cv2.imwrite(str(blanked / f"{f:05d}.png"), img)
+    rows = []
+    for fe in ("views", "joint"):
+        out = work / f"{rig_views}_s{seed}_drop_{fe}"
+        t0 = time.perf_counter()
+        _run(["track", str(seq / "cam0" / "video.avi"), str(blanked), "--rig",
+              str(seq / "rig.json"), "--model", str(seq / "cam0" / "model"), "--init",
+              str(seq / "init.json"), "--out", str(out), "--front-end", fe, "--quiet"])
+        sec = time.perf_counter() - t0
+        v1 = read_pose_csv(out / f"view1_{rig[1].name}" / "poses.csv", model.dof_names)
+        st = dict(zip(v1.frame.tolist(), v1.extra["status"]))
+        after = [f for f in range(drop[1], frames) if st.get(f) == "tracked"]
+        back = after[0] - drop[1] if after else None
+        j = read_pose_csv(out / "poses.csv", model.dof_names)
+        f = _figures(_in_camera(j, rig[0].cam_T_world), truth, np.load(out / "covariance.npy"),
+                     model)
+        n1 = sum(s == "tracked" for s in st.values())
+        rows.append((f"--front-end {fe}; camera 1 tracked {n1}/{len(st)} frames, again "
+                     + ("never" if back is None else f"{back} frames after its return"), f, sec))
     return rows
 
 
@@ -161,8 +207,13 @@ def main() -> None:
     ap.add_argument("--rigs", nargs="+", default=["side+front", "side+otherside"])
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
     ap.add_argument("--seconds", type=float, default=3.0)
+    ap.add_argument("--drop-camera1", metavar="A:B", default=None,
+                    help="instead: camera 1's frames A <= f < B blanked (its empty background), "
+                         "both front ends")
     args = ap.parse_args()
     frames = int(round(args.seconds * 60))
+    drop = None if args.drop_camera1 is None else tuple(int(x) for x in
+                                                         args.drop_camera1.split(":"))
     print(f"{frames} frames at 60 fps per camera; errors in camera 0's frame (camera 1's own "
           "row: in its frame); RMSE\n")
     print("| rig | seed | estimate | tracked | knee flexion (°) | knee int. rot. (°) | "
@@ -171,7 +222,9 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in args.rigs:
         for s in args.seeds:
-            for name, f, sec in run_one(args.work, r, s, frames):
+            rows = (run_one(args.work, r, s, frames) if drop is None
+                    else run_dropout(args.work, r, s, frames, drop))
+            for name, f, sec in rows:
                 print(f"| {r} | {s} | {name} | {f['tracked']}/{f['n']} | {f['flex']:.3f} | "
                       f"{f['ir']:.2f} | {f['vv']:.2f} | {f['root']:.2f} | {f['axis']:.2f} "
                       f"({f['axis_mean']:+.2f}) | {f['x']:.2f} / {f['y']:.2f} / {f['z']:.2f} | "

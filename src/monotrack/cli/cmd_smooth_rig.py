@@ -81,7 +81,7 @@ def run_track_rig(args) -> int:
     init = read_init(args.init, model.dof_names)
     summary = track_rig(videos, rig, model, init, args.out, fps=args.fps, start=args.start,
                         end=args.end, config=config, progress=not args.quiet,
-                        rig_path=args.rig, front_end=args.front_end or "views")
+                        rig_path=args.rig, front_end=args.front_end or "joint")
     for name, s in zip(rig.names, summary["views"]):
         st = s["status"]
         print(f"view {name}: {s['frames']} frames ({st['tracked']} tracked, "

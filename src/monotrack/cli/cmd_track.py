@@ -19,9 +19,10 @@ def register(sub) -> None:
                         "camera 0's first pose; poses.csv in the rig's world frame "
                         "(docs/rig.md)")
     p.add_argument("--front-end", choices=["views", "joint"], default=None,
-                   help="with --rig: views (each camera tracked alone, then the joint batch; "
-                        "the default) or joint (every camera matched around the shared "
-                        "prediction, one graph per frame, then the joint batch)")
+                   help="with --rig: joint (every camera matched around the shared "
+                        "prediction, one graph per frame, then the joint batch; the default) or "
+                        "views (each camera tracked alone by the monocular tracker, then the "
+                        "joint batch)")
     p.add_argument("--config", metavar="RUN_FILE",
                    help="a run file (TOML, or a previous run's track.json) giving any of the "
                         "options below and a [tracker] table of settings; the flags given on "

@@ -1,21 +1,22 @@
-"""Tracking with a rig of cameras (issue 19, first slice): each view tracked, then one world pose
-per frame solved from all views' matches.
+"""Tracking with a rig of cameras (issue 19, first slice), and the joint batch over all views.
 
-Architecture (docs/rig.md says why): every camera's video is tracked by the monocular
-:class:`~monotrack.track.Tracker` (its own front end: prediction, texture points, limbs, its
-own statuses), started from the same first pose carried into that camera's frame; then
-:func:`smooth_rig` re-solves the sequence **jointly and offline** from the matches every view
+Two front ends (docs/rig.md says which and why), then the same joint batch:
+
+- ``joint`` (the default, :class:`monotrack.track._rig_tracker.RigTracker`): one world-frame
+  filter; each view matches around the shared prediction, all views solved in one graph per
+  frame, every view's points born at the joint estimate;
+- ``views``: every camera's video tracked by the monocular :class:`~monotrack.track.Tracker`
+  (its own prediction, matching, statuses, re-initialisation), started from the same first
+  pose carried into that camera's frame.
+
+:func:`smooth_rig` then re-solves the sequence jointly and offline from the matches every view
 stored (``matches/NNNNN.npz``): per rig frame ``k`` one root pose ``X(k) = world_T_model`` and
-one DOF vector ``Q(k)``, each view's texture-point and limb factors (and keypoints, when
-tracked with detections) evaluated at ``cam_T_world_i · world_T_model``
-(:class:`monotrack.solve._rig.InCamera`), the constant-velocity motion factors and the
-operator's prior, solved as one batch (:class:`~monotrack.track.SequenceEstimator`) with its
-covariances. A view that measured nothing in a frame (occluded, lost, a dropped frame) adds no
+one DOF vector ``Q(k)``, each view's texture-point and limb factors (and keypoints, when tracked
+with detections) evaluated at ``cam_T_world_i · world_T_model``
+(:class:`monotrack.solve._rig.InCamera`), the constant-velocity motion factors and the operator's
+prior, solved as one batch with its covariances; the texture points as landmark variables by
+default. A view that measured nothing in a frame (occluded, lost, a dropped frame) adds no
 factor there; the others go on.
-
-What this is not (yet): a joint front end, where each view's matching is centred on the shared
-prediction and the points are born at the joint estimate. Here each view's texture points keep
-the model coordinates its own monocular estimate gave them (they are fixed in the joint solve).
 
 Frames: rig frame ``k`` is camera ``i``'s video frame ``k + frame_offset_i``; all cameras
 must share the rig's frame rate (different rates are refused).
@@ -57,7 +58,7 @@ def track_rig(videos, rig: Rig, model: ArticulatedModel, init: InitialPose, out:
               fps: float | None = None, start: int | None = None, end: int | None = None,
               config: TrackerConfig | None = None, progress: bool = True,
               detections: list | None = None, rig_path: str | Path | None = None,
-              views_only: bool = False, front_end: str = "views") -> dict:
+              views_only: bool = False, front_end: str = "joint") -> dict:
     """Track one body seen by a rig of cameras; write the world poses to ``out``.
 
     Parameters
@@ -87,11 +88,11 @@ def track_rig(videos, rig: Rig, model: ArticulatedModel, init: InitialPose, out:
         Recorded in ``track.json``.
     views_only : bool
         Track the views and stop (no joint solve).
-    front_end : {"views", "joint"}
-        ``views``: each view tracked by the monocular tracker, then the joint batch.
-        ``joint``: :class:`~monotrack.track._rig_tracker.RigTracker`, every view matched around
-        the shared prediction and solved in one graph per frame (no detections yet), then the
-        same joint batch.
+    front_end : {"joint", "views"}
+        ``joint`` (default): :class:`~monotrack.track._rig_tracker.RigTracker`, every view
+        matched around the shared prediction and solved in one graph per frame (no detections
+        yet), then the joint batch. ``views``: each view tracked by the monocular tracker
+        (detections allowed), then the same joint batch.
 
     Returns
     -------
