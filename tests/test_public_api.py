@@ -26,7 +26,7 @@ def _private_reads(path: Path) -> list[str]:
     return out
 
 
-@pytest.mark.parametrize("package", ["solve", "track", "init"])
+@pytest.mark.parametrize("package", ["solve", "track", "init", "bike"])
 def test_no_private_model_or_camera_reads(package):
     found = [r for f in sorted((SRC / package).glob("*.py")) for r in _private_reads(f)]
     assert found == []
