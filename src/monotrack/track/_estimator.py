@@ -249,6 +249,7 @@ class SequenceEstimator:
         self._smoothed: dict[int, FrameState] = {}
         self._finalized = False
         self._noise: dict[int, tuple[np.ndarray, gtsam.noiseModel.Base]] = {}
+        self._sequence_keys: list[int] = []
         if mode == "batch":
             self._graph = gtsam.NonlinearFactorGraph()
             self._values = gtsam.Values()
@@ -554,11 +555,107 @@ class SequenceEstimator:
         if self.mode == "fixed-lag":
             self._record_window(self._window)
             return
+        missing = sorted({key for i in range(self._graph.size()) if self._graph.exists(i)
+                          for key in self._graph.at(i).keys() if not self._values.exists(key)})
+        if missing:
+            raise InputError("sequence factors on keys that are neither a frame's nor a "
+                             "sequence variable: "
+                             + ", ".join(gtsam.DefaultKeyFormatter(k) for k in missing),
+                             field="sequence_factors")
         result = gtsam.LevenbergMarquardtOptimizer(self._graph, self._values, self._lm_params).optimize()
+        self._result = result
+        if self._sequence_keys:
+            # variables shared by every frame: GTSAM's Cholesky of the whole graph meets them
+            # last, after the frames' near-null directions (a lower body's unmeasured far leg)
+            # have been eliminated, and calls the system indeterminate; the exact block
+            # inverse (frames block-tridiagonal, then the few shared variables) does not
+            covs, self._sequence_cov = _covariances_with_sequence(
+                self._graph, result, self._frames, self.keys, self._dims, self._sequence_keys)
+            for j, cov in zip(self._frames, covs):
+                self._smoothed[j] = self._read_state(result, j, cov)
+            return
         marginals = gtsam.Marginals(self._graph, result)
         for j in self._frames:
             cov = _joint_covariance(marginals, self.keys(j), self._dims)
             self._smoothed[j] = self._read_state(result, j, cov)
+
+    # -------------------------------------------------------------------- sequence variables
+    def add_sequence_factors(self, factors: Sequence, values: gtsam.Values | None = None) -> None:
+        """Add sequence-level variables and factors to the batch graph (``mode="batch"`` only).
+
+        Variables shared by all frames (a bottom bracket, a saddle point, a crank radius:
+        :mod:`monotrack.bike`) enter the one batch graph beside the frames' keys: ``values``
+        holds their initial guesses, ``factors`` may use them and any frame's keys (the keys
+        of frames added later too: everything is checked at :meth:`finalize`). Call before
+        :meth:`finalize`; after it, :meth:`sequence_values` and :meth:`sequence_covariance`
+        give their estimates and joint covariance.
+
+        Parameters
+        ----------
+        factors : sequence of gtsam.NonlinearFactor or gtsam.NonlinearFactorGraph
+        values : gtsam.Values, optional
+            Initial guesses of the new variables (none of them a frame's key).
+
+        Raises
+        ------
+        InputError
+            In a mode other than batch (field ``mode``), after :meth:`finalize`, on a factor
+            that is not a ``gtsam.NonlinearFactor`` or a value whose key is already used.
+        """
+        if self.mode != "batch":
+            raise InputError(f"sequence variables need mode 'batch' (one graph over the whole "
+                             f"sequence), got {self.mode!r}", field="mode")
+        if self._finalized:
+            raise InputError("the sequence is finalized: no factor can be added",
+                             field="sequence_factors")
+        if isinstance(factors, gtsam.NonlinearFactorGraph):
+            factors = [factors.at(i) for i in range(factors.size()) if factors.exists(i)]
+        checked = []
+        for i, f in enumerate(factors):
+            if not isinstance(f, gtsam.NonlinearFactor):
+                raise InputError(f"expected a gtsam.NonlinearFactor, got {type(f).__name__}",
+                                 field=f"sequence_factors[{i}]")
+            checked.append(f)
+        if values is not None:
+            if not isinstance(values, gtsam.Values):
+                raise InputError(f"expected a gtsam.Values, got {type(values).__name__}",
+                                 field="sequence_values")
+            for key in values.keys():
+                if self._values.exists(key):
+                    raise InputError(f"key {gtsam.DefaultKeyFormatter(key)} is already in the "
+                                     "graph", field="sequence_values")
+            self._values.insert(values)
+            self._sequence_keys += list(values.keys())
+        for f in checked:
+            self._graph.push_back(f)
+
+    def sequence_values(self) -> gtsam.Values:
+        """The batch estimates of the sequence variables (:meth:`add_sequence_factors`);
+        calls :meth:`finalize`."""
+        self._need_sequence()
+        return _subset(self._result, self._sequence_keys)
+
+    def sequence_covariance(self, keys: Sequence[int]) -> np.ndarray:
+        """Joint covariance of sequence variables, in the order of ``keys`` (each in its local
+        coordinates at the estimate; Rot3: right perturbation); calls :meth:`finalize`."""
+        self._need_sequence()
+        keys = list(keys)
+        unknown = [gtsam.DefaultKeyFormatter(k) for k in keys if k not in self._sequence_keys]
+        if unknown:
+            raise InputError(f"not a sequence variable: {', '.join(unknown)}", field="keys")
+        zero = self._result.zeroVectors()
+        offsets = np.cumsum([0] + [zero.at(k).size for k in self._sequence_keys])
+        idx = np.concatenate([np.arange(offsets[self._sequence_keys.index(k)],
+                                        offsets[self._sequence_keys.index(k) + 1]) for k in keys])
+        return self._sequence_cov[np.ix_(idx, idx)].copy()
+
+    def _need_sequence(self) -> None:
+        if self.mode != "batch":
+            raise InputError(f"sequence variables need mode 'batch', got {self.mode!r}",
+                             field="mode")
+        self.finalize()
+        if not self._sequence_keys:
+            raise InputError("no sequence variable was added", field="sequence_values")
 
     def results(self) -> SequenceResult:
         """Per-frame results: filtered (``"filter"``) or smoothed (calls :meth:`finalize`)."""
@@ -578,6 +675,85 @@ class SequenceEstimator:
             status=[self._status[j] for j in frames],
             mode=self.mode,
         )
+
+
+def _subset(values: gtsam.Values, keys: Sequence[int]) -> gtsam.Values:
+    """The values of ``keys`` (a copy)."""
+    wanted = set(keys)
+    out = gtsam.Values(values)
+    for key in list(out.keys()):
+        if key not in wanted:
+            out.erase(key)
+    return out
+
+
+def _covariances_with_sequence(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
+                               frames: list[int], frame_keys, dims: list[int],
+                               sequence_keys: list[int]) -> tuple[list[np.ndarray], np.ndarray]:
+    """Each frame's joint covariance and the sequence variables' joint covariance, exactly.
+
+    The Gauss-Newton information ``H`` of the graph at ``values``, frames in time order then
+    the sequence variables: the frames' block ``A`` is block tridiagonal (motion factors link
+    neighbours only; measurement factors are per frame), ``C`` couples them to the few
+    sequence variables, ``D`` is theirs. With ``Y = A⁻¹ C`` (a banded solve) and the Schur
+    complement ``S = D − Cᵀ Y``: ``Cov_seq = S⁻¹`` and, by the block inverse, the frame
+    blocks ``(A⁻¹)_ii + Y_i S⁻¹ Y_iᵀ`` (the diagonal blocks of ``A⁻¹`` by the
+    Rauch-Tung-Striebel recursion of :func:`monotrack.track._landmarks.block_tridiagonal_marginals`).
+
+    Returns
+    -------
+    list of ndarray
+        Per frame, shape (d, d) in state order.
+    ndarray
+        The sequence variables' joint covariance in the order of ``sequence_keys`` (each in its
+        local coordinates).
+    """
+    from scipy.linalg import solveh_banded
+    from threadpoolctl import threadpool_limits
+
+    from monotrack.track._landmarks import _normal_equations, block_tridiagonal_marginals
+
+    d = int(sum(dims))
+    col: dict[int, tuple[int, int]] = {}
+    for i, f in enumerate(frames):
+        off = i * d
+        for key, dim in zip(frame_keys(f), dims):
+            col[key] = (off, dim)
+            off += dim
+    n_state = len(frames) * d
+    zero = values.zeroVectors()
+    off = n_state
+    for key in sequence_keys:
+        col[key] = (off, zero.at(key).size)
+        off += zero.at(key).size
+    with threadpool_limits(limits=1, user_api="blas"):
+        H, _ = _normal_equations(graph, values, col, off)
+        H = H.tocsr()
+        A = H[:n_state, :n_state]
+        C = H[:n_state, n_state:].toarray()
+        D = H[n_state:, n_state:].toarray()
+        coo = A.tocoo()
+        span = int(np.max(np.abs(coo.row // d - coo.col // d))) if coo.nnz else 0
+        if span > 1:
+            raise InputError("frames coupled beyond their neighbours: not a sequence graph",
+                             field="sequence_factors")
+        up = coo.col >= coo.row
+        r, c, v = coo.row[up], coo.col[up], coo.data[up]
+        u = int((c - r).max()) if len(r) else 0
+        ab = np.zeros((u + 1, n_state))
+        np.add.at(ab, (u + r - c, c), v)
+        Y = solveh_banded(ab, C, check_finite=False)
+        S = D - C.T @ Y
+        cov_seq = np.linalg.inv(0.5 * (S + S.T))
+        sl = [slice(i * d, (i + 1) * d) for i in range(len(frames))]
+        diag = [A[s_, s_].toarray() for s_ in sl]
+        upper = [A[sl[i], sl[i + 1]].toarray() for i in range(len(sl) - 1)]
+        G = block_tridiagonal_marginals(diag, upper)
+        covs = []
+        for s_, Gi in zip(sl, G):
+            cov = Gi + Y[s_] @ cov_seq @ Y[s_].T
+            covs.append(0.5 * (cov + cov.T))
+    return covs, 0.5 * (cov_seq + cov_seq.T)
 
 
 def _joint_covariance(marginals: gtsam.Marginals | gtsam.ISAM2, keys: list[int], dims: list[int]) -> np.ndarray:

@@ -797,7 +797,7 @@ def _write_results(out: Path, model: ArticulatedModel, res, fps: float, rows: di
 def smooth_tracked(tracked: str | Path, model: ArticulatedModel, mode: str = "batch",
                    lag: int | None = None, out: str | Path | None = None,
                    progress: bool = True, landmarks: bool | None = None,
-                   _locked: bool = False) -> dict:
+                   _locked: bool = False, crank=None) -> dict:
     """Re-solve a tracked sequence offline from its stored matches (no re-matching).
 
     The same measurements as the tracking run (the operator prior on the first frame, the
@@ -822,6 +822,11 @@ def smooth_tracked(tracked: str | Path, model: ArticulatedModel, mode: str = "ba
     landmarks : bool, optional
         Texture points as landmark variables. Default: when the matches hold the points'
         identities (``point_id``: tracked by monotrack >= 0.2); True without them is an error.
+    crank : monotrack.bike.CrankConfig, optional
+        Tie the measured feet's pedal spindles to a crank circle and the pelvis to a saddle
+        point, sequence-static unknowns of the batch graph (``mode="batch"``, fixed texture
+        points: the landmark smoother does not take them yet); also writes ``bike.json``,
+        ``crank.csv``, ``poses_metric.csv`` and ``model_metric/`` (docs/bike.md).
 
     Returns
     -------
@@ -892,18 +897,27 @@ def smooth_tracked(tracked: str | Path, model: ArticulatedModel, mode: str = "ba
         raise InputError("the stored matches have no point identities (point_id): track again "
                          "with this version, or smooth without landmarks", matches_dir,
                          "point_id")
+    if crank is not None:
+        crank.validate()
+        if mode != "batch":
+            raise InputError(f"the crank's unknowns are shared by every frame: they need "
+                             f"--mode batch, got {mode!r}", None, "--mode")
+        if landmarks:
+            raise InputError("the landmark smoother does not take the crank yet: smooth with "
+                             "fixed points (--no-landmarks)", None, "--landmarks")
+        landmarks = False
     dest = Path(out) if out is not None else tracked / f"smooth_{mode}"
     dest = output_dir(dest, "--out")  # before the work
     if _locked:
         return _smooth(model, camera, config, fps, filt, stored, keypoints, prior, accel, mode,
-                       lag, landmarks, progress, dest, rows)
+                       lag, landmarks, progress, dest, rows, crank)
     with FolderLock(dest, "smooth"):
         return _smooth(model, camera, config, fps, filt, stored, keypoints, prior, accel, mode,
-                       lag, landmarks, progress, dest, rows)
+                       lag, landmarks, progress, dest, rows, crank)
 
 
 def _smooth(model, camera, config, fps, filt, stored, keypoints, prior, accel, mode, lag,
-            landmarks, progress, dest: Path, rows) -> dict:
+            landmarks, progress, dest: Path, rows, crank=None) -> dict:
     from monotrack.solve import frame_factors
     from monotrack.solve.motion import Q, X
     from monotrack.track._estimator import SequenceEstimator
@@ -934,11 +948,25 @@ def _smooth(model, camera, config, fps, filt, stored, keypoints, prior, accel, m
                                                          loss=config.keypoint_loss, tilts=tilts)
                 est.add_frame(f, factors, initial_guess=(pose, dofs))
                 bar.update()
+            if crank is not None:  # the bicycle's unknowns, shared by every frame
+                from monotrack.bike._smooth import add_bike_factors, measured_sides
+
+                sides = (measured_sides(model, [(p, e) for _, p, e, _ in stored])
+                         if crank.sides == "auto" else tuple(crank.sides))
+                info["bike_fit"] = add_bike_factors(
+                    est, model, [f for f, *_ in stored], [g[0] for g in guesses],
+                    [g[1] for g in guesses], crank, sides)
             est.finalize()
             res = est.results()
     finally:
         bar.close()
     _write_results(dest, model, res, fps, rows)
+    if crank is not None:
+        from monotrack.bike._smooth import bike_solution, write_bike_outputs
+
+        info["bike"] = write_bike_outputs(dest, model, res, fps,
+                                          bike_solution(est, crank, sides), crank,
+                                          info.pop("bike_fit"))
     return {"frames": len(res.frames), "seconds": _time.perf_counter() - t0, "out": str(dest),
             "mode": mode, "lag": lag, "landmarks": bool(landmarks), **info}
 
