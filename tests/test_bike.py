@@ -198,3 +198,188 @@ def test_metric_scale_and_its_sigma():
     with pytest.raises(InputError) as exc:
         metric_scale(0.16, 0.001, -0.003, 0.0025)
     assert exc.value.field == "crank_length"
+
+
+# ------------------------------------------------------------------ the batch with the bicycle
+#: cam_T_world of the synthetic side view (optical axis along the crank axis +Y, image up +Z)
+SIDE_CAM_T_WORLD = np.array([[1.0, 0.0, 0.0, 0.06], [0.0, 0.0, -1.0, 0.42],
+                             [0.0, 1.0, 0.0, 2.6], [0.0, 0.0, 0.0, 1.0]])
+
+
+def _pedalling(body, scale: float):
+    """40 frames (60 fps, 84 rpm rising: 0.9 turn) of the lower body times ``scale`` (the subject)
+    pedalling the synthetic bike (crank 172.5 mm): its ``cam_T_model`` (camera frame, metres),
+    DOFs, crank angle, cadence and the crank length."""
+    from monotrack.bike._smooth import scale_model
+    from monotrack.synth._cyclist import CadenceProfile, CyclistScene
+
+    subject = body if scale == 1.0 else scale_model(body, scale)
+    scene = CyclistScene(subject, CadenceProfile((0.0, 3.0), (84.0, 96.0), 10.0))
+    t = np.arange(40) / 60.0
+    wTm, q = scene.poses(t)
+    cTm = np.array([SIDE_CAM_T_WORLD @ T for T in wTm])
+    return cTm, q, scene.crank_angle(t), scene.cadence.rpm(t), scene.bike.crank_length
+
+
+@pytest.fixture(scope="module")
+def pedalling(body):
+    return _pedalling(body, 1.0)
+
+
+@pytest.fixture(scope="module")
+def pedalling_big(body):
+    return _pedalling(body, 1.06)
+
+
+def _noisy_batch(body, cTm, q, scale, rng, crank: bool, saddle: bool = False,
+                 pedal_sigma: float = 0.005):
+    """A batch estimator of the frames of a subject ``scale`` times the model, in the tracking
+    frame (what the images give the model: the subject's world / scale, so the model at the
+    translations / scale with the same DOFs), each frame measured by noisy priors on its pose
+    and DOFs."""
+    from monotrack.bike._smooth import CrankConfig, add_bike_factors
+    from monotrack.solve.motion import Q as Qk
+    from monotrack.solve.motion import X as Xk
+    from monotrack.track import SequenceEstimator
+
+    k = body.n_dofs
+    est = SequenceEstimator(k, 1 / 60.0, np.r_[np.full(3, 20.0), np.full(3, 2.0), np.full(k, 30.0)],
+                            mode="batch")
+    pose_noise = gtsam.noiseModel.Diagonal.Sigmas(np.r_[np.full(3, 0.003), np.full(3, 0.004)])
+    dof_noise = gtsam.noiseModel.Isotropic.Sigma(k, 0.004)
+    truth, guesses = [], []
+    for f in range(len(q)):
+        T = cTm[f].copy()
+        T[:3, 3] /= scale
+        pose = gtsam.Pose3(T)
+        truth.append(pose)
+        meas = pose.retract(np.r_[rng.normal(0, 0.003, 3), rng.normal(0, 0.004, 3)])
+        qm = q[f] + rng.normal(0, 0.004, k)
+        factors = [gtsam.PriorFactorPose3(Xk(f), meas, pose_noise),
+                   gtsam.PriorFactorVector(Qk(f), qm, dof_noise)]
+        est.add_frame(f, factors, initial_guess=(meas, qm))
+        guesses.append((meas, qm))
+    cfg = CrankConfig(crank_length=0.1725, saddle=saddle, pedal_sigma=pedal_sigma)
+    if crank:
+        add_bike_factors(est, body, list(range(len(q))), [g[0] for g in guesses],
+                         [g[1] for g in guesses], cfg, ("right",))
+    return est, truth, cfg
+
+
+def test_batch_with_the_crank_recovers_the_scale_of_a_bigger_subject(body, pedalling_big, rng):
+    """A subject 6 % bigger than the model seen as the model 6 % nearer: the crank circle's
+    radius in the tracking frame is L / 1.06, and s = L / r recovers 1.06 (its sigma honest)."""
+    from monotrack.bike._smooth import bike_solution
+
+    cTm, q, _, _, L = pedalling_big
+    assert L == pytest.approx(0.1725)
+    est, truth, cfg = _noisy_batch(body, cTm, q, 1.06, rng, crank=True, saddle=True)
+    est.finalize()
+    sol = bike_solution(est, cfg, ("right",))
+    assert sol.radius == pytest.approx(0.1725 / 1.06, abs=3 * sol.radius_sigma + 2e-4)
+    assert sol.scale == pytest.approx(1.06, abs=3 * sol.scale_sigma)
+    assert sol.scale_sigma < 0.03   # the crank length's own 2.5 mm: 1.4 %
+    # the bottom bracket: the world origin, in the tracking frame
+    B_true = SIDE_CAM_T_WORLD[:3, 3] / 1.06 + SIDE_CAM_T_WORLD[:3, :3] @ [0, -0.105, 0] / 1.06
+    np.testing.assert_allclose(sol.bottom_bracket, B_true, atol=0.004)
+    assert abs(sol.cam_R_crank[:, 2] @ [0.0, 0.0, 1.0]) > math.cos(math.radians(1.0))
+
+
+def test_the_crank_makes_the_pedal_path_a_circle(body, pedalling, rng):
+    """The same noisy frames with and without the crank: the smoothed spindle is off the true
+    circle (out of its plane, off its radius) less than half as much with it. (Per frame the
+    priors put it ~4 mm off; a 1 mm crank sigma should take that to ~1 mm, a quarter.)"""
+    cTm, q, _, _, L = pedalling
+    B = SIDE_CAM_T_WORLD[:3, 3] + SIDE_CAM_T_WORLD[:3, :3] @ [0.0, -0.105, 0.0]
+    # crank frame: x world up (Z), y forwards (X), z the axis (Y)
+    R = SIDE_CAM_T_WORLD[:3, :3] @ np.array([[0, 1, 0], [0, 0, 1], [1, 0, 0]], float)
+    np.testing.assert_allclose(
+        [crank_residuals(body, cTm[f], q[f], B, R, L) for f in range(len(q))], 0, atol=1e-9)
+    errs = {}
+    for crank in (False, True):
+        est, _, _ = _noisy_batch(body, cTm, q, 1.0, np.random.default_rng(7), crank=crank,
+                                 pedal_sigma=0.001)
+        res = est.results()
+        e = np.array([crank_residuals(body, res.poses[f], res.dofs[f], B, R, L)
+                      for f in range(len(q))])
+        errs[crank] = float(np.sqrt(np.mean(e ** 2)))
+    assert errs[True] < 0.5 * errs[False]
+
+
+def test_sequence_covariances_equal_gtsams_marginals(body, pedalling, rng):
+    """The block-inverse covariances of the frames and the shared unknowns are GTSAM's own
+    Marginals on a graph where GTSAM's elimination works (every DOF measured)."""
+    from monotrack.solve.motion import frame_keys
+    from monotrack.track._estimator import _covariances_with_sequence, _joint_covariance
+
+    cTm, q, _, _, _ = pedalling
+    est, _, _ = _noisy_batch(body, cTm[:12], q[:12], 1.0, rng, crank=True)
+    est.finalize()
+    marg = gtsam.Marginals(est._graph, est._result)
+    keys = est._sequence_keys
+    dims = [est._result.zeroVectors().at(k_).size for k_ in keys]
+    np.testing.assert_allclose(est.sequence_covariance(keys), _joint_covariance(marg, keys, dims),
+                               rtol=1e-6, atol=1e-12)
+    covs, _ = _covariances_with_sequence(est._graph, est._result, est._frames, est.keys,
+                                         est._dims, keys)
+    for f in (0, 5, 11):
+        ref = _joint_covariance(marg, frame_keys(f, body.n_dofs), est._dims)
+        np.testing.assert_allclose(covs[f], ref, rtol=1e-6, atol=1e-10 * np.abs(ref).max())
+        np.testing.assert_allclose(est.results().covariances[f], ref, rtol=1e-6,
+                                   atol=1e-10 * np.abs(ref).max())
+
+
+def test_sequence_factors_need_the_batch_mode(body):
+    from monotrack.track import SequenceEstimator
+
+    est = SequenceEstimator(2, 0.1, 1.0, mode="filter")
+    with pytest.raises(InputError) as exc:
+        est.add_sequence_factors([], gtsam.Values())
+    assert exc.value.field == "mode"
+    est = SequenceEstimator(2, 0.1, 1.0, mode="batch")
+    with pytest.raises(InputError) as exc:
+        est.add_sequence_factors(["not a factor"])
+    assert exc.value.field == "sequence_factors[0]"
+
+
+# ----------------------------------------------------------------- crank angle and cadence
+def test_crank_angle_from_top_dead_centre_and_cadence(body, pedalling):
+    """On the exact pedalling: the right crank's angle from the camera's up (a level side view)
+    is the scene's own, and the cadence of its local fit is the scene's within 0.1 rpm (a
+    fifth of the issue's 0.5 rpm) on a cosine ramp."""
+    from monotrack.bike._smooth import cadence_rpm, crank_angles
+
+    cTm, q, phi_true, rpm_true, _ = pedalling
+    P = pedal_points_cam(body, list(cTm), q, "right")
+    B = SIDE_CAM_T_WORLD[:3, 3] + SIDE_CAM_T_WORLD[:3, :3] @ [0.0, -0.105, 0.0]
+    for axis in ([0.0, 0.0, 1.0], [0.0, 0.0, -1.0]):   # either sign of the axis
+        phi, forward = crank_angles(P, B, axis)
+        d = np.angle(np.exp(1j * (phi - phi_true)))
+        assert np.abs(d).max() < 1e-9
+        np.testing.assert_allclose(forward, [1.0, 0.0, 0.0], atol=1e-12)  # world X, forwards
+    # the left pedal gives the right crank's angle too
+    P_l = pedal_points_cam(body, list(cTm), q, "left")
+    phi_l, _ = crank_angles(P_l, B + SIDE_CAM_T_WORLD[:3, :3] @ [0, 0.21, 0], [0, 0, 1],
+                            side="left")
+    assert np.abs(np.angle(np.exp(1j * (phi_l - phi_true)))).max() < 1e-9
+    rpm = cadence_rpm(phi, 1 / 60.0, 0.25)
+    assert np.abs(rpm - rpm_true).max() < 0.1
+
+
+def test_midplane_jacobians_match_central_differences_on_the_manifold(rng):
+    from monotrack.bike import midplane_factor
+
+    f = midplane_factor(0.105, 0.1725, 0.01)
+    v = gtsam.Values()
+    v.insert(SADDLE, np.array([-0.2, -0.4, 2.5]))
+    v.insert(BOTTOM_BRACKET, np.array([0.05, 0.38, 2.3]))
+    R = gtsam.Rot3.Expmap(np.array([0.05, -0.04, 0.3]))
+    v.insert(CRANK_FRAME, R)
+    v.insert(CRANK_RADIUS, np.array([0.16]))
+    e0 = f.unwhitenedError(v)
+    a = R.matrix()[:, 2]
+    expected = (a @ (np.array([-0.2, -0.4, 2.5]) - [0.05, 0.38, 2.3]) - 0.105 / 0.1725 * 0.16)
+    np.testing.assert_allclose(e0 * 0.01, [expected], atol=1e-12)
+    A, _ = f.linearize(v).jacobian()
+    Hn = _numerical_jacobian(f, v)
+    np.testing.assert_allclose(A, Hn, rtol=0, atol=TOL["jacobian_abs"] * np.abs(Hn).max())

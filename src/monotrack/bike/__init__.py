@@ -22,6 +22,7 @@ from monotrack.bike._crank import (
     crank_residuals,
     fit_crank_circle,
     metric_scale,
+    midplane_factor,
     pedal_points_cam,
     saddle_factor,
 )
@@ -40,6 +41,7 @@ __all__ = [
     "crank_residuals",
     "fit_crank_circle",
     "metric_scale",
+    "midplane_factor",
     "pedal_points_cam",
     "saddle_factor",
 ]

@@ -59,6 +59,7 @@ __all__ = [
     "crank_residuals",
     "fit_crank_circle",
     "metric_scale",
+    "midplane_factor",
     "pedal_points_cam",
     "saddle_factor",
 ]
@@ -334,6 +335,54 @@ def saddle_factor(model: ArticulatedModel, pose_key: int, sigma: float = DEFAULT
     sigma = _positive(sigma, "saddle_sigma")
     return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(3),
                               gtsam.KeyVector([pose_key, saddle_key]), _SaddleError(sigma))
+
+
+class _MidplaneError:
+    def __init__(self, offset: float, crank_length: float, sigma: float):
+        self.ratio = offset / crank_length
+        self.inv_sigma = 1.0 / sigma
+
+    def __call__(self, this: gtsam.CustomFactor, values: gtsam.Values, H) -> np.ndarray:
+        keys = this.keys()
+        S, B = values.atVector(keys[0]), values.atVector(keys[1])
+        R = values.atRot3(keys[2]).matrix()
+        r = float(values.atVector(keys[3])[0])
+        v = S - B
+        a = R[:, 2]
+        e = np.array([(a @ v - self.ratio * r) * self.inv_sigma])
+        if H is not None:
+            H[0] = a[None] * self.inv_sigma
+            H[1] = -a[None] * self.inv_sigma
+            # a(R Exp(w)) = a + R (w x e_z): d(a.v)/dw = e_z x (R^T v)
+            H[2] = np.cross([0.0, 0.0, 1.0], R.T @ v)[None] * self.inv_sigma
+            H[3] = np.array([[-self.ratio * self.inv_sigma]])
+        return e
+
+
+def midplane_factor(pedal_offset: float, crank_length: float, sigma: float,
+                    saddle_key: int = SADDLE, bottom_bracket_key: int = BOTTOM_BRACKET,
+                    crank_frame_key: int = CRANK_FRAME, radius_key: int = CRANK_RADIUS
+                    ) -> gtsam.CustomFactor:
+    """The saddle in the bicycle's mid-plane, ``pedal_offset`` behind the right pedal's plane.
+
+    One row: ``(a · (S − B) − (d / L) r) / sigma`` with ``a`` the crank axis (pointing away
+    from the camera, which sees the right side), ``d`` the distance from the bike's mid-plane
+    to the right pedal's centre, ``L`` the crank length: both metric, their ratio is the
+    tracking frame's (``d / L = d_tracking / r``), so no scale enters. ``sigma`` is in metres
+    of the tracking frame. A measurement the user gives (a ruler from the top tube's centre
+    line to the pedal's centre): the bike's, not the body's.
+
+    Raises
+    ------
+    InputError
+        On a non-positive offset, crank length or sigma.
+    """
+    d = _positive(pedal_offset, "pedal_offset")
+    L = _positive(crank_length, "crank_length")
+    sig = _positive(sigma, "pedal_offset_sigma")
+    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(1),
+                              gtsam.KeyVector([saddle_key, bottom_bracket_key, crank_frame_key,
+                                               radius_key]), _MidplaneError(d, L, sig))
 
 
 # ------------------------------------------------------------------------------ the fit

@@ -35,6 +35,7 @@ from monotrack.bike._crank import (
     crank_factor,
     fit_crank_circle,
     metric_scale,
+    midplane_factor,
     pedal_points_cam,
     saddle_factor,
 )
@@ -93,6 +94,12 @@ class CrankConfig:
         ``(0, -1, 0)``: the image's up, a level camera).
     cadence_window_s : float
         Window of the local quadratic fit of the unwrapped crank angle (s).
+    pedal_offset : float or None
+        The bike's mid-plane to the right pedal's centre, metres, when the user measured it
+        (:func:`~monotrack.bike.midplane_factor`: the saddle in the mid-plane; needs the
+        saddle). None: not used.
+    pedal_offset_sigma : float
+        Its uncertainty, metres (tracking frame).
     """
 
     crank_length: float = DEFAULT_CRANK_LENGTH
@@ -103,6 +110,8 @@ class CrankConfig:
     sides: str | tuple = "auto"
     up: tuple = (0.0, -1.0, 0.0)
     cadence_window_s: float = DEFAULT_CADENCE_WINDOW_S
+    pedal_offset: float | None = None
+    pedal_offset_sigma: float = 0.01
 
     def validate(self) -> CrankConfig:
         """Check every field (InputError naming it); returns self."""
@@ -111,6 +120,12 @@ class CrankConfig:
         _pos(self.pedal_sigma, "pedal_sigma")
         _pos(self.saddle_sigma, "saddle_sigma")
         _pos(self.cadence_window_s, "cadence_window_s")
+        if self.pedal_offset is not None:
+            _pos(self.pedal_offset, "pedal_offset")
+            _pos(self.pedal_offset_sigma, "pedal_offset_sigma")
+            if not self.saddle:
+                raise InputError("the pedal offset places the saddle in the bike's mid-plane: "
+                                 "it needs the saddle", None, "pedal_offset")
         if self.sides != "auto" and (not isinstance(self.sides, (tuple, list)) or not self.sides
                                      or any(s not in SIDES for s in self.sides)):
             raise InputError(f"expected 'auto' or sides among {list(SIDES)}, got "
@@ -197,6 +212,9 @@ def add_bike_factors(estimator, model: ArticulatedModel, frames: list[int], pose
         factors += [saddle_factor(model, X(f), config.saddle_sigma) for f in frames]
         values.insert(SADDLE, S0)
         info["fit_saddle"] = S0.tolist()
+        if config.pedal_offset is not None:
+            factors.append(midplane_factor(config.pedal_offset, config.crank_length,
+                                           config.pedal_offset_sigma))
     estimator.add_sequence_factors(factors, values)
     return info
 

@@ -37,6 +37,12 @@ def register(sub) -> None:
                       metavar=("X", "Y", "Z"),
                       help="camera-frame up, whose projection on the crank plane is top dead "
                            "centre (default 0 -1 0: a level camera's image up)")
+    bike.add_argument("--pedal-offset", type=float, metavar="MM",
+                      help="measured distance from the bike's mid-plane to the right pedal's "
+                           "centre, mm: the saddle in the mid-plane (fixes the pelvis's depth "
+                           "behind the pedal; default: not used)")
+    bike.add_argument("--pedal-offset-sigma", type=float, default=10.0, metavar="MM",
+                      help="its uncertainty, mm (default 10)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -76,8 +82,11 @@ def _crank_config(args, model):
     from monotrack.bike._smooth import CrankConfig
     from monotrack.errors import InputError
 
-    for name in ("crank_length", "crank_sigma", "pedal_sigma", "saddle_sigma"):
+    for name in ("crank_length", "crank_sigma", "pedal_sigma", "saddle_sigma", "pedal_offset",
+                 "pedal_offset_sigma"):
         v = getattr(args, name)
+        if v is None:
+            continue
         flag = "--" + name.replace("_", "-")
         if not math.isfinite(v) or v < 0 or (v == 0 and name != "crank_sigma"):
             raise InputError(f"expected a positive number of millimetres, got {v!r}", None, flag)
@@ -90,4 +99,7 @@ def _crank_config(args, model):
     return CrankConfig(crank_length=args.crank_length / 1000.0,
                        crank_length_sigma=args.crank_sigma / 1000.0,
                        pedal_sigma=args.pedal_sigma / 1000.0, saddle=not args.no_saddle,
-                       saddle_sigma=args.saddle_sigma / 1000.0, up=tuple(args.up)).validate()
+                       saddle_sigma=args.saddle_sigma / 1000.0, up=tuple(args.up),
+                       pedal_offset=None if args.pedal_offset is None
+                       else args.pedal_offset / 1000.0,
+                       pedal_offset_sigma=args.pedal_offset_sigma / 1000.0).validate()
