@@ -383,3 +383,91 @@ def test_midplane_jacobians_match_central_differences_on_the_manifold(rng):
     A, _ = f.linearize(v).jacobian()
     Hn = _numerical_jacobian(f, v)
     np.testing.assert_allclose(A, Hn, rtol=0, atol=TOL["jacobian_abs"] * np.abs(Hn).max())
+
+
+def test_scaled_model_is_the_model_times_s(body, rng):
+    """The calibrated model: every point of the scaled model at (R, s t) is s times the
+    model's at (R, t), at the same DOFs; its segment lengths are s times the model's."""
+    from monotrack.bike._smooth import scale_model
+    from monotrack.model import body_lengths
+
+    big = scale_model(body, 1.06)
+    pose, q = _pose(rng), _dofs(body, rng)
+    T = pose.matrix().copy()
+    T[:3, 3] *= 1.06
+    for name in ("foot_r", "shank_l", "pelvis"):
+        V = body.parts[name].mesh.vertices[:50]
+        np.testing.assert_allclose(big.transform_points(name, 1.06 * V, T, q),
+                                   1.06 * body.transform_points(name, V, pose, q), atol=1e-12)
+    np.testing.assert_allclose(pedal_points_cam(big, [T], q[None], "right"),
+                               1.06 * pedal_points_cam(body, [pose], q[None], "right"),
+                               atol=1e-12)
+    for k, v in body_lengths(body).items():
+        assert body_lengths(big)[k] == pytest.approx(1.06 * v, rel=1e-12)
+    assert body.landmarks["pedal_spindle_r"].point is not big.landmarks["pedal_spindle_r"].point
+
+
+@pytest.mark.parametrize("argv, field", [
+    (["--crank-length", "-3"], "--crank-length"),
+    (["--crank-length", "172.5", "--pedal-sigma", "0"], "--pedal-sigma"),
+    (["--crank-length", "nan"], "--crank-length"),
+])
+def test_smooth_cli_refuses_bad_crank_options(tmp_path, capsys, argv, field):
+    from monotrack.cli import main
+
+    model = str(data_dir() / "models" / "lower_body")
+    assert main(["smooth", str(tmp_path), "--model", model, "--mode", "batch", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"monotrack: error: {field}: expected a positive number")
+
+
+def test_smooth_cli_refuses_a_model_without_pedal_spindles(tmp_path, capsys):
+    from monotrack.cli import main
+
+    model = data_dir() / "models" / "leg" / "model.json"
+    assert main(["smooth", str(tmp_path), "--model", str(model), "--mode", "batch",
+                 "--crank-length", "172.5"]) == 2
+    err = capsys.readouterr().err
+    assert f"{model}: landmarks: the model has no pedal_spindle_r" in err
+
+
+def test_landmark_smoother_with_sequence_variables_is_gtsams(leg_model):
+    """Twin: the landmark smoother's Schur LM with a variable shared by every frame (the
+    border of its banded solve) reaches GTSAM's optimum, and its covariances (frames and the
+    shared variable) are GTSAM's Marginals."""
+    from test_landmarks import small_sequence
+
+    from monotrack.solve.motion import Q as Qk
+    from monotrack.solve.motion import V
+    from monotrack.solve.motion import X as Xk
+    from monotrack.track._estimator import _joint_covariance
+    from monotrack.track._landmarks import frame_covariances, schur_levenberg_marquardt
+
+    graph, values, frames, k, lm_keys = small_sequence(leg_model, 5)
+    # a shared point near every frame's origin (as the saddle), 2 cm
+    values.insert(SADDLE, np.asarray(values.atPose3(Xk(0)).translation()) + [0.01, 0.0, 0.02])
+    for f in frames:
+        graph.add(saddle_factor(_root_is_pelvis(leg_model), Xk(f), 0.02))
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(1e-10)
+    params.setAbsoluteErrorTol(1e-12)
+    params.setMaxIterations(100)
+    ref = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+    ours, _ = schur_levenberg_marquardt(graph, values, frames, k, lm_keys, rtol=1e-10,
+                                        atol=1e-12, max_iterations=100, sequence_keys=[SADDLE])
+    assert abs(graph.error(ours) - graph.error(ref)) <= 1e-8 * graph.error(ref)
+    covs, seq_cov = frame_covariances(graph, ref, frames, k, lm_keys, [(SADDLE, 3)])
+    marg = gtsam.Marginals(graph, ref)
+    ref_seq = marg.marginalCovariance(SADDLE)
+    assert np.abs(seq_cov - ref_seq).max() <= 1e-8 * np.abs(ref_seq).max()
+    for f in frames:
+        r = _joint_covariance(marg, [Xk(f), Qk(f), V(f)], [6, k, 6 + k])
+        assert np.abs(covs[f] - r).max() <= 1e-8 * np.abs(r).max()
+
+
+def _root_is_pelvis(model):
+    """A stand-in whose root is ``pelvis``: the saddle factor reads only the model's root name
+    (the leg's root is its thigh; the factor itself is on the pose alone)."""
+    class _M:
+        root = "pelvis"
+    return _M()

@@ -60,7 +60,7 @@ def run(args) -> int:
         crank = _crank_config(args, model)
     s = smooth_tracked(args.tracked, model, args.mode, args.lag, args.out,
                        progress=not args.quiet,
-                       landmarks=False if (args.no_landmarks or crank is not None) else None,
+                       landmarks=False if args.no_landmarks else None,
                        crank=crank)
     print(f"smoothed {s['frames']} frames ({s['mode']}"
           + (f", lag {s['lag']}" if s["lag"] else "")

@@ -47,7 +47,8 @@ from monotrack.track._estimator import (
     _joint_covariance,
 )
 
-__all__ = ["LANDMARK_SIGMA", "L", "LandmarkFrameError", "smooth_with_landmarks", "tangent_bases"]
+__all__ = ["LANDMARK_SIGMA", "L", "LandmarkFrameError", "SequenceVariables",
+           "smooth_with_landmarks", "tangent_bases"]
 
 #: Standard deviation of the weak prior on a landmark's displacement along the surface, metres.
 LANDMARK_SIGMA = 0.02
@@ -208,7 +209,8 @@ def block_tridiagonal_marginals(diag: list[np.ndarray], upper: list[np.ndarray])
 
 
 def frame_covariances(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
-                      frames: list[int], n_dofs: int, landmark_keys: list[int]) -> np.ndarray:
+                      frames: list[int], n_dofs: int, landmark_keys: list[int],
+                      sequence: list[tuple[int, int]] = ()):
     """Joint covariance of each frame's state (X, [Q,] V) at the solution, landmarks marginalised.
 
     The Gauss-Newton information ``Λ = JᵀJ`` of the whitened linearised graph is assembled sparse
@@ -219,10 +221,15 @@ def frame_covariances(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     Equal to ``gtsam.Marginals(graph, values)`` (tested) at a fraction of the cost: 600 joint
     marginals of GTSAM's Bayes tree take minutes once landmarks interleave the frames.
 
+    With sequence variables ``(key, dim)`` (shared by all frames: a crank, a saddle) the
+    frames' block ``A`` is bordered by them (``C``, ``D``): with ``Y = A⁻¹ C`` (a banded solve)
+    the sequence's covariance is ``M = (D − Cᵀ Y)⁻¹`` and each frame's ``G_i + Y_i M Y_iᵀ``.
+
     Returns
     -------
     ndarray, shape (n_frames, 12 + 2k, 12 + 2k)
-        State order ``[X (6), Q (k), V (6 + k)]``.
+        State order ``[X (6), Q (k), V (6 + k)]``. With ``sequence``: a tuple of it and the
+        sequence variables' joint covariance (in their order, local coordinates).
     """
     from threadpoolctl import threadpool_limits
 
@@ -230,11 +237,15 @@ def frame_covariances(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     # split changes the last bits with the thread count (a dask worker has one): same bytes
     # in every process
     with threadpool_limits(limits=1, user_api="blas"):
-        return _frame_covariances(graph, values, frames, n_dofs, landmark_keys)
+        out = _frame_covariances(graph, values, frames, n_dofs, landmark_keys, list(sequence))
+    return out if sequence else out[0]
 
 
-def _columns(frames: list[int], k: int, landmark_keys: list[int]) -> tuple[dict, int, int]:
-    """Column (offset, dim) of every key: frame states in time order, then the landmarks."""
+def _columns(frames: list[int], k: int, landmark_keys: list[int],
+             sequence: list[tuple[int, int]] = ()) -> tuple[dict, int, int]:
+    """Column (offset, dim) of every key: frame states in time order, then the sequence
+    variables ``(key, dim)`` (counted in the state: the landmarks are eliminated before them),
+    then the landmarks."""
     d = 12 + 2 * k
     col: dict[int, tuple[int, int]] = {}
     for i, f in enumerate(frames):
@@ -243,6 +254,9 @@ def _columns(frames: list[int], k: int, landmark_keys: list[int]) -> tuple[dict,
             col[Q(f)] = (i * d + 6, k)
         col[V(f)] = (i * d + 6 + k, 6 + k)
     n_state = len(frames) * d
+    for key, dim in sequence:
+        col[key] = (n_state, dim)
+        n_state += dim
     for j, key in enumerate(landmark_keys):
         col[key] = (n_state + 2 * j, 2)
     return col, n_state, n_state + 2 * len(landmark_keys)
@@ -303,12 +317,34 @@ def _schur_complement(H, n_state: int, m: int):
     return Hff - B @ Dinv @ B.T, B, Dinv
 
 
-def _frame_covariances(graph, values, frames, n_dofs, landmark_keys) -> np.ndarray:
+def _banded(A) -> np.ndarray:
+    """The upper banded form of a symmetric sparse matrix (LAPACK's, for solveh_banded)."""
+    coo = A.tocoo()
+    up = coo.col >= coo.row
+    r, c, v = coo.row[up], coo.col[up], coo.data[up]
+    u = int((c - r).max()) if len(r) else 0
+    ab = np.zeros((u + 1, A.shape[0]))
+    np.add.at(ab, (u + r - c, c), v)
+    return ab
+
+
+def _frame_covariances(graph, values, frames, n_dofs, landmark_keys, sequence=()):
+    from scipy.linalg import solveh_banded
+
     k = n_dofs
     d = 12 + 2 * k
-    col, n_state, n = _columns(frames, k, landmark_keys)
+    col, n_state, n = _columns(frames, k, landmark_keys, sequence)
     Lam, _ = _normal_equations(graph, values, col, n)
     S = _schur_complement(Lam, n_state, len(landmark_keys))[0].tocsr()
+    n_f = len(frames) * d
+    M = Y = None
+    if sequence:   # the border: the sequence variables
+        C = S[:n_f, n_f:].toarray()
+        D = S[n_f:, n_f:].toarray()
+        S = S[:n_f, :n_f].tocsr()
+        Y = solveh_banded(_banded(S), C, check_finite=False)
+        M = np.linalg.inv(D - C.T @ Y)
+        M = 0.5 * (M + M.T)
     # coupling span in frames
     coo = S.tocoo()
     span = int(np.max(np.abs(coo.row // d - coo.col // d))) if coo.nnz else 0
@@ -323,25 +359,37 @@ def _frame_covariances(graph, values, frames, n_dofs, landmark_keys) -> np.ndarr
     for grp, Gi in zip(groups, G):
         for a, f in enumerate(grp):
             out[f] = Gi[a * d:(a + 1) * d, a * d:(a + 1) * d]
-    return out
+            if M is not None:
+                Yf = Y[f * d:(f + 1) * d]
+                out[f] += Yf @ M @ Yf.T
+                out[f] = 0.5 * (out[f] + out[f].T)
+    return out, M
 
 
-def _schur_solve(Lam, eta: np.ndarray, lam: float, n_state: int, m: int) -> np.ndarray:
+def _schur_solve(Lam, eta: np.ndarray, lam: float, n_state: int, m: int,
+                 n_seq: int = 0) -> np.ndarray:
     """Solve ``(Λ + λ I) δ = η`` with the landmarks eliminated first (each owns a 2x2 block) and
-    the frames' banded Schur complement solved by LAPACK's banded Cholesky."""
+    the frames' banded Schur complement solved by LAPACK's banded Cholesky; the last ``n_seq``
+    state columns (sequence variables, coupled to every frame) as its border: ``A x + C y = b``,
+    ``Cᵀ x + D y = c`` by ``Y = A⁻¹ C``, ``z = A⁻¹ b``, ``(D − Cᵀ Y) y = c − Cᵀ z``."""
     from scipy import sparse
     from scipy.linalg import solveh_banded
 
     H = (Lam + lam * sparse.identity(Lam.shape[0], format="csr")).tocsr()
     S, B, Dinv = _schur_complement(H, n_state, m)
-    S = S.tocoo()
+    S = S.tocsr()
     rhs = eta[:n_state] - B @ (Dinv @ eta[n_state:]) if m else eta[:n_state]
-    up = S.col >= S.row
-    r, c, v = S.row[up], S.col[up], S.data[up]
-    u = int((c - r).max()) if len(r) else 0
-    ab = np.zeros((u + 1, n_state))
-    np.add.at(ab, (u + r - c, c), v)
-    d_f = solveh_banded(ab, rhs, check_finite=False)
+    if n_seq:
+        n_f = n_state - n_seq
+        C = S[:n_f, n_f:].toarray()
+        D = S[n_f:, n_f:].toarray()
+        sol = solveh_banded(_banded(S[:n_f, :n_f]), np.column_stack([rhs[:n_f], C]),
+                            check_finite=False)
+        z, Y = sol[:, 0], sol[:, 1:]
+        y = np.linalg.solve(D - C.T @ Y, rhs[n_f:] - C.T @ z)
+        d_f = np.concatenate([z - Y @ y, y])
+    else:
+        d_f = solveh_banded(_banded(S), rhs, check_finite=False)
     if not m:
         return d_f
     d_l = Dinv @ (eta[n_state:] - B.T @ d_f)
@@ -351,7 +399,8 @@ def _schur_solve(Lam, eta: np.ndarray, lam: float, n_state: int, m: int) -> np.n
 def schur_levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
                               frames: list[int], n_dofs: int, landmark_keys: list[int],
                               max_iterations: int = 50, rtol: float = 1e-6,
-                              atol: float = 1e-9) -> tuple[gtsam.Values, dict]:
+                              atol: float = 1e-9, sequence_keys: list[int] = ()
+                              ) -> tuple[gtsam.Values, dict]:
     """Levenberg-Marquardt on a landmark smoothing graph, with a Schur-complement linear solver.
 
     The GTSAM factors are linearised by GTSAM (``factor.linearize``) and the step retracted by
@@ -362,6 +411,9 @@ def schur_levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.V
     less than ``max(atol, rtol · error)`` (GTSAM's relative / absolute tolerances). Tested against
     ``gtsam.LevenbergMarquardtOptimizer`` (same optimum).
 
+    ``sequence_keys``: variables shared by every frame (a crank, a saddle), solved as the
+    border of the frames' banded system (:func:`_schur_solve`).
+
     Returns
     -------
     gtsam.Values, dict
@@ -369,7 +421,10 @@ def schur_levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.V
     """
     from threadpoolctl import threadpool_limits
 
-    col, n_state, n = _columns(frames, n_dofs, landmark_keys)
+    zero = values.zeroVectors()
+    sequence = [(key, zero.at(key).size) for key in sequence_keys]
+    n_seq = sum(dim for _, dim in sequence)
+    col, n_state, n = _columns(frames, n_dofs, landmark_keys, sequence)
     keys = sorted(col)
     err0 = err = graph.error(values)
     if not np.isfinite(err0):
@@ -382,7 +437,7 @@ def schur_levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, values: gtsam.V
             Lam, eta = _normal_equations(graph, values, col, n)
             accepted = False
             while lam < 1e10:
-                delta = _schur_solve(Lam, eta, lam, n_state, (n - n_state) // 2)
+                delta = _schur_solve(Lam, eta, lam, n_state, (n - n_state) // 2, n_seq)
                 vv = gtsam.VectorValues()
                 for key in keys:
                     off, dim = col[key]
@@ -449,6 +504,60 @@ class _Frame:
     edges: list[EdgeMatch]
 
 
+class SequenceVariables:
+    """Sequence-level variables and factors for :func:`smooth_with_landmarks` (batch).
+
+    The same calls as :class:`~monotrack.track.SequenceEstimator`'s: ``add_sequence_factors``
+    before the smoothing, ``sequence_values`` / ``sequence_covariance`` after it (a crank, a
+    saddle: :mod:`monotrack.bike`).
+    """
+
+    def __init__(self):
+        self.factors: list = []
+        self.values = gtsam.Values()
+        self.keys: list[int] = []
+        self._result: gtsam.Values | None = None
+        self._cov: np.ndarray | None = None
+
+    def add_sequence_factors(self, factors, values: gtsam.Values | None = None) -> None:
+        """Factors (on these variables and any frame's keys) and the variables' initial values."""
+        for i, f in enumerate(factors):
+            if not isinstance(f, gtsam.NonlinearFactor):
+                raise InputError(f"expected a gtsam.NonlinearFactor, got {type(f).__name__}",
+                                 field=f"sequence_factors[{i}]")
+            self.factors.append(f)
+        if values is not None:
+            for key in values.keys():
+                if self.values.exists(key):
+                    raise InputError(f"key {gtsam.DefaultKeyFormatter(key)} is already a "
+                                     "sequence variable", field="sequence_values")
+            self.values.insert(values)
+            self.keys += list(values.keys())
+
+    def _solved(self, result: gtsam.Values, cov: np.ndarray) -> None:
+        self._result, self._cov = result, cov
+
+    def sequence_values(self) -> gtsam.Values:
+        """The smoothed values of the sequence variables."""
+        if self._result is None:
+            raise InputError("the sequence was not smoothed yet", field="sequence_values")
+        out = gtsam.Values(self._result)
+        for key in list(out.keys()):
+            if key not in self.keys:
+                out.erase(key)
+        return out
+
+    def sequence_covariance(self, keys) -> np.ndarray:
+        """Joint covariance of sequence variables in the order of ``keys``."""
+        if self._cov is None:
+            raise InputError("the sequence was not smoothed yet", field="sequence_values")
+        zero = self.values.zeroVectors()
+        offsets = np.cumsum([0] + [zero.at(k).size for k in self.keys])
+        idx = np.concatenate([np.arange(offsets[self.keys.index(k)],
+                                        offsets[self.keys.index(k) + 1]) for k in keys])
+        return self._cov[np.ix_(idx, idx)].copy()
+
+
 #: key offset of a landmark's variable after it was marginalised out of the fixed-lag window
 _REBORN_STRIDE = 1 << 40
 
@@ -457,7 +566,8 @@ def smooth_with_landmarks(model: ArticulatedModel, camera: Camera, frames: list[
                           prior: FrameState, dt: float, accel_sigma: np.ndarray,
                           sigma_px: float, landmarks: dict, mode: str = "batch",
                           lag: int | None = None, progress=None,
-                          solver: str = "schur") -> tuple[SequenceResult, dict]:
+                          solver: str = "schur", sequence: SequenceVariables | None = None
+                          ) -> tuple[SequenceResult, dict]:
     """Batch or fixed-lag smoothing of a tracked sequence with landmark texture points.
 
     Parameters
@@ -481,6 +591,9 @@ def smooth_with_landmarks(model: ArticulatedModel, camera: Camera, frames: list[
         Called once per frame added.
     solver : {"schur", "gtsam"}
         Batch solver: :func:`schur_levenberg_marquardt` (default) or GTSAM's LM.
+    sequence : SequenceVariables, optional
+        Variables shared by every frame and their factors (batch, Schur solver only); their
+        estimates and covariance are left in it.
 
     Returns
     -------
@@ -564,9 +677,17 @@ def smooth_with_landmarks(model: ArticulatedModel, camera: Camera, frames: list[
             if progress:
                 progress()
         lm_keys = [L(key_id(int(j))) for j in ids]
+        seq_keys: list[int] = []
+        if sequence is not None:
+            if solver != "schur":
+                raise InputError("sequence variables need the schur solver", field="solver")
+            for f in sequence.factors:
+                graph.push_back(f)
+            values.insert(sequence.values)
+            seq_keys = list(sequence.keys)
         if solver == "schur":
             result, info = schur_levenberg_marquardt(graph, values, [fr.frame for fr in frames],
-                                                     k, lm_keys)
+                                                     k, lm_keys, sequence_keys=seq_keys)
             stats.update(info)
         elif solver == "gtsam":
             # COLAMD (GTSAM's default); an explicit landmarks-first ordering was 15x slower
@@ -580,10 +701,17 @@ def smooth_with_landmarks(model: ArticulatedModel, camera: Camera, frames: list[
                          error_end=float(graph.error(result)))
         else:
             raise InputError(f"expected schur or gtsam, got {solver!r}", field="solver")
-        covs = frame_covariances(graph, result, [fr.frame for fr in frames], k, lm_keys)
+        zero = result.zeroVectors()
+        covs = frame_covariances(graph, result, [fr.frame for fr in frames], k, lm_keys,
+                                 [(key, zero.at(key).size) for key in seq_keys])
+        if seq_keys:
+            covs, seq_cov = covs
+            sequence._solved(result, seq_cov)
         for fr, cov in zip(frames, covs):
             states[fr.frame] = read(result, None, fr.frame, cov)
     elif mode == "fixed-lag":
+        if sequence is not None:
+            raise InputError("sequence variables need mode 'batch'", field="mode")
         if lag is None or lag < 0:
             raise InputError(f"expected a lag >= 0, got {lag!r}", field="lag")
         smoother = gtsam.IncrementalFixedLagSmoother(float(lag), _isam2_params())

@@ -824,9 +824,10 @@ def smooth_tracked(tracked: str | Path, model: ArticulatedModel, mode: str = "ba
         identities (``point_id``: tracked by monotrack >= 0.2); True without them is an error.
     crank : monotrack.bike.CrankConfig, optional
         Tie the measured feet's pedal spindles to a crank circle and the pelvis to a saddle
-        point, sequence-static unknowns of the batch graph (``mode="batch"``, fixed texture
-        points: the landmark smoother does not take them yet); also writes ``bike.json``,
-        ``crank.csv``, ``poses_metric.csv`` and ``model_metric/`` (docs/bike.md).
+        point, sequence-static unknowns of the batch graph (``mode="batch"``; fixed texture
+        points unless ``landmarks=True``: the landmark smoother takes them too, slower and
+        not better on the one sequence measured, docs/bike.md); also writes ``bike.json``, ``crank.csv``, ``poses_metric.csv`` and
+        ``model_metric/`` (docs/bike.md).
 
     Returns
     -------
@@ -902,10 +903,8 @@ def smooth_tracked(tracked: str | Path, model: ArticulatedModel, mode: str = "ba
         if mode != "batch":
             raise InputError(f"the crank's unknowns are shared by every frame: they need "
                              f"--mode batch, got {mode!r}", None, "--mode")
-        if landmarks:
-            raise InputError("the landmark smoother does not take the crank yet: smooth with "
-                             "fixed points (--no-landmarks)", None, "--landmarks")
-        landmarks = False
+        if landmarks is None:  # measured with fixed points (docs/bike.md); True is allowed
+            landmarks = False
     dest = Path(out) if out is not None else tracked / f"smooth_{mode}"
     dest = output_dir(dest, "--out")  # before the work
     if _locked:
@@ -927,8 +926,22 @@ def _smooth(model, camera, config, fps, filt, stored, keypoints, prior, accel, m
     info = {}
     try:
         if landmarks:
-            res, info = _smooth_landmarks(model, camera, config, fps, filt, stored, prior,
-                                          accel, mode, lag, bar.update)
+            seq = None
+            if crank is not None:  # the bicycle's unknowns, shared by every frame
+                from monotrack.bike._smooth import add_bike_factors, measured_sides
+                from monotrack.track._landmarks import SequenceVariables
+
+                seq = SequenceVariables()
+                sides = (measured_sides(model, [(p, e) for _, p, e, _ in stored])
+                         if crank.sides == "auto" else tuple(crank.sides))
+                guesses = _initial_guesses(filt, prior)
+                info["bike_fit"] = add_bike_factors(
+                    seq, model, [f for f, *_ in stored], [g[0] for g in guesses],
+                    [g[1] for g in guesses], crank, sides)
+            res, lm_info = _smooth_landmarks(model, camera, config, fps, filt, stored, prior,
+                                             accel, mode, lag, bar.update, seq)
+            info.update(lm_info)
+            est = seq
         else:
             est = SequenceEstimator(model.n_dofs, 1.0 / fps, accel, mode=mode, lag=lag,
                                     prior=prior)
@@ -972,7 +985,7 @@ def _smooth(model, camera, config, fps, filt, stored, keypoints, prior, accel, m
 
 
 def _smooth_landmarks(model, camera, config, fps, filt, stored, prior, accel, mode, lag,
-                      progress):
+                      progress, sequence=None):
     """:func:`smooth_tracked` with landmark texture points (see monotrack.track._landmarks)."""
     from monotrack.track._estimator import FrameState
     from monotrack.track._landmarks import _Frame, _Landmark, smooth_with_landmarks
@@ -1007,4 +1020,4 @@ def _smooth_landmarks(model, camera, config, fps, filt, stored, prior, accel, mo
             lm[4] = pix[0]
     return smooth_with_landmarks(model, camera, frames, prior, 1.0 / fps, accel,
                                  config.sigma_px, {j: _Landmark._make(v) for j, v in lms.items()},
-                                 mode=mode, lag=lag, progress=progress)
+                                 mode=mode, lag=lag, progress=progress, sequence=sequence)
