@@ -471,3 +471,25 @@ def _root_is_pelvis(model):
     class _M:
         root = "pelvis"
     return _M()
+
+
+def test_level_and_hips_jacobians_match_central_differences_on_the_manifold(body, rng):
+    from monotrack.bike import hips_factor, level_factor
+
+    v = gtsam.Values()
+    v.insert(X, _pose(rng))
+    v.insert(CRANK_FRAME, gtsam.Rot3.Expmap(np.array([1.4, 0.2, -0.3])))
+    for f in (level_factor([0.0, -1.0, 0.1], 0.02), hips_factor(body, X, 0.05)):
+        e0 = f.unwhitenedError(v)
+        assert np.all(np.abs(e0) > 1e-3)
+        A, _ = f.linearize(v).jacobian()
+        Hn = _numerical_jacobian(f, v)
+        np.testing.assert_allclose(A, Hn, rtol=0, atol=TOL["jacobian_abs"] * np.abs(Hn).max())
+    # the hips along the axis: zero rows
+    pose = v.atPose3(X)
+    d = body.landmarks["hip_center_l"].point - body.landmarks["hip_center_r"].point
+    z = pose.rotation().matrix() @ d / np.linalg.norm(d)
+    x = np.cross(z, [1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    v.update(CRANK_FRAME, gtsam.Rot3(np.column_stack([x, np.cross(z, x), z])))
+    np.testing.assert_allclose(hips_factor(body, X, 0.05).unwhitenedError(v), 0, atol=1e-12)

@@ -58,6 +58,8 @@ __all__ = [
     "crank_factor",
     "crank_residuals",
     "fit_crank_circle",
+    "hips_factor",
+    "level_factor",
     "metric_scale",
     "midplane_factor",
     "pedal_points_cam",
@@ -383,6 +385,86 @@ def midplane_factor(pedal_offset: float, crank_length: float, sigma: float,
     return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(1),
                               gtsam.KeyVector([saddle_key, bottom_bracket_key, crank_frame_key,
                                                radius_key]), _MidplaneError(d, L, sig))
+
+
+class _LevelError:
+    def __init__(self, up: np.ndarray, sigma: float):
+        self.up = up / np.linalg.norm(up)
+        self.inv_sigma = 1.0 / sigma
+
+    def __call__(self, this: gtsam.CustomFactor, values: gtsam.Values, H) -> np.ndarray:
+        R = values.atRot3(this.keys()[0]).matrix()
+        e = np.array([R[:, 2] @ self.up * self.inv_sigma])
+        if H is not None:
+            H[0] = np.cross([0.0, 0.0, 1.0], R.T @ self.up)[None] * self.inv_sigma
+        return e
+
+
+def level_factor(up: ArrayLike, sigma: float, crank_frame_key: int = CRANK_FRAME
+                 ) -> gtsam.CustomFactor:
+    """The crank axis horizontal: ``a · up / sigma`` (one row; ``sigma`` in radians, small
+    angles: the axis's tilt out of the horizontal). An upright bicycle (a trainer, an
+    ergometer) has a horizontal bottom-bracket axis; ``up`` is the camera-frame up the crank
+    angle uses (top dead centre), so this adds no assumption the crank angle does not make.
+
+    Raises
+    ------
+    InputError
+        A zero or non-finite ``up`` (field ``up``), a bad sigma (``level_sigma``).
+    """
+    u = np.asarray(up, float)
+    if u.shape != (3,) or not np.all(np.isfinite(u)) or np.linalg.norm(u) < 1e-9:
+        raise InputError(f"expected a non-zero 3-vector, got {up!r}", None, "up")
+    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(1),
+                              gtsam.KeyVector([crank_frame_key]),
+                              _LevelError(u, _positive(sigma, "level_sigma")))
+
+
+class _HipsError:
+    def __init__(self, lateral_model: np.ndarray, sigma: float):
+        self.d = lateral_model / np.linalg.norm(lateral_model)
+        self.inv_sigma = 1.0 / sigma
+
+    def __call__(self, this: gtsam.CustomFactor, values: gtsam.Values, H) -> np.ndarray:
+        keys = this.keys()
+        Rp = values.atPose3(keys[0]).rotation().matrix()
+        Rc = values.atRot3(keys[1]).matrix()
+        lat = Rc.T @ Rp @ self.d          # the hips' line in crank coordinates
+        e = lat[:2] * self.inv_sigma
+        if H is not None:
+            # pose: Rp Exp(w) d = Rp (d + w x d): d/dw = -Rc^T Rp [d]x; crank: [lat]x
+            H[0] = np.hstack([(-Rc.T @ Rp @ _skew(self.d))[:2], np.zeros((2, 3))]) \
+                * self.inv_sigma
+            H[1] = _skew(lat)[:2] * self.inv_sigma
+        return e
+
+
+def hips_factor(model: ArticulatedModel, pose_key: int, sigma: float,
+                crank_frame_key: int = CRANK_FRAME) -> gtsam.CustomFactor:
+    """The hips' line along the crank axis: the pelvis square on the saddle (two rows).
+
+    The line from ``hip_center_r`` to ``hip_center_l`` (rest model frame: the hip joint centres,
+    which the hips' rotations do not move, so fixed to the root), in crank coordinates, has no component in the crank plane: rows ``l_x / sigma``, ``l_y /
+    sigma`` (``sigma`` in radians, small angles: the pelvis's roll and yaw on the saddle).
+
+    Raises
+    ------
+    InputError
+        A model without the two hip centres (field ``landmarks``), a bad sigma
+        (``hips_sigma``).
+    """
+    pts = []
+    for name in ("hip_center_r", "hip_center_l"):
+        lm = model.landmarks.get(name)
+        if lm is None:
+            raise InputError(f"the hips factor needs a {name!r} landmark", None, "landmarks")
+        pts.append(np.asarray(lm.point, float))
+    d = pts[1] - pts[0]
+    if np.linalg.norm(d) < 1e-9:
+        raise InputError("the two hip centres coincide", None, "landmarks")
+    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(2),
+                              gtsam.KeyVector([pose_key, crank_frame_key]),
+                              _HipsError(d, _positive(sigma, "hips_sigma")))
 
 
 # ------------------------------------------------------------------------------ the fit

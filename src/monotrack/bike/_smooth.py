@@ -34,6 +34,8 @@ from monotrack.bike._crank import (
     _check_sides,
     crank_factor,
     fit_crank_circle,
+    hips_factor,
+    level_factor,
     metric_scale,
     midplane_factor,
     pedal_points_cam,
@@ -100,6 +102,12 @@ class CrankConfig:
         saddle). None: not used.
     pedal_offset_sigma : float
         Its uncertainty, metres (tracking frame).
+    level_sigma : float or None
+        The crank axis horizontal (perpendicular to ``up``) within this many radians
+        (:func:`~monotrack.bike.level_factor`); None: not used.
+    hips_sigma : float or None
+        The hips' line along the crank axis within this many radians, every frame
+        (:func:`~monotrack.bike.hips_factor`: the pelvis square on the saddle); None: not used.
     """
 
     crank_length: float = DEFAULT_CRANK_LENGTH
@@ -112,6 +120,8 @@ class CrankConfig:
     cadence_window_s: float = DEFAULT_CADENCE_WINDOW_S
     pedal_offset: float | None = None
     pedal_offset_sigma: float = 0.01
+    level_sigma: float | None = None
+    hips_sigma: float | None = None
 
     def validate(self) -> CrankConfig:
         """Check every field (InputError naming it); returns self."""
@@ -120,6 +130,11 @@ class CrankConfig:
         _pos(self.pedal_sigma, "pedal_sigma")
         _pos(self.saddle_sigma, "saddle_sigma")
         _pos(self.cadence_window_s, "cadence_window_s")
+        if self.level_sigma is not None:
+            _pos(self.level_sigma, "level_sigma")
+        if self.hips_sigma is not None:
+            _pos(self.hips_sigma, "hips_sigma")
+
         if self.pedal_offset is not None:
             _pos(self.pedal_offset, "pedal_offset")
             _pos(self.pedal_offset_sigma, "pedal_offset_sigma")
@@ -202,6 +217,11 @@ def add_bike_factors(estimator, model: ArticulatedModel, frames: list[int], pose
     factors.append(gtsam.PriorFactorRot3(CRANK_FRAME, gtsam.Rot3(fit.cam_R_crank),
                                          gtsam.noiseModel.Diagonal.Sigmas(
                                              np.array([GAUGE_FREE, GAUGE_FREE, GAUGE_SIGMA]))))
+    if config.level_sigma is not None:
+        factors.append(level_factor(config.up, config.level_sigma))
+    if config.hips_sigma is not None:
+        factors += [hips_factor(model, X(f), config.hips_sigma) for f in frames]
+
     info = {"fit_bottom_bracket": fit.bottom_bracket.tolist(), "fit_axis": fit.axis.tolist(),
             "fit_radius": fit.radius, "fit_rms": fit.rms, "fit_left_plane": fit.left_plane}
     if config.saddle:
