@@ -3,6 +3,7 @@
     python benchmarks/crank_scale.py                               # tights big small, 10 s
     python benchmarks/crank_scale.py big --seconds 3 --work /tmp/crank_bench
     python benchmarks/crank_scale.py --work /tmp/crank_bench --reuse sequences --seed 1
+    python benchmarks/crank_scale.py --work /tmp/crank_bench --reuse smoothed  # evaluate only
 
 Each row synthesises a `monotrack synth --scene cyclist` sequence with cyclist_accuracy.py's
 settings for that preset (640x480, side view, 60 fps; `big` / `small`: the subject's lengths
@@ -18,7 +19,9 @@ crank.csv, meta.json's subject lengths):
   the subject's, worst |error| in %;
 - scale: s = L / r vs the subject's true scale factor (%), with the sigma bike.json reports;
 - crank angle RMSE (deg) of crank.csv vs the truth's right crank from top dead centre;
-  cadence RMS and worst |error| (rpm);
+  cadence RMS and worst |error| (rpm) over every frame, the cadence computed from crank.csv's
+  angle column by `monotrack.bike._smooth.cadence_rpm` (what `smooth` writes in crank.csv;
+  recomputed so that a folder smoothed before a change of that estimator counts alike);
 - the near leg's axial rotations' RMSE (deg): hip rotation (thigh axial), knee internal
   rotation, knee varus-valgus, before / after.
 
@@ -41,7 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from cyclist_accuracy import ROWS, _made  # noqa: E402  (the same presets and reuse rule)
 
 from monotrack import load_camera, load_model  # noqa: E402
-from monotrack.bike._smooth import CrankConfig  # noqa: E402
+from monotrack.bike._smooth import CrankConfig, cadence_rpm  # noqa: E402
 from monotrack.evaluate import evaluate_poses  # noqa: E402
 from monotrack.io import read_init, read_pose_csv  # noqa: E402
 from monotrack.model import body_lengths  # noqa: E402
@@ -70,20 +73,24 @@ def run_row(key: str, seconds: float, work: Path, reuse: str, seed: int) -> dict
     seq = work / f"{key}_s{seed}"
     out = work / f"{key}_s{seed}_out"
     t0 = time.perf_counter()
-    if not (reuse in ("sequences", "all") and _made(seq, frames, kw)):
+    if not (reuse in ("sequences", "all", "smoothed") and _made(seq, frames, kw)):
         write_sequence(cfg, seq, overwrite=True, progress=False)
     model = load_model(seq / "model")
-    if not (reuse == "all" and _tracked(out, frames)):
+    if not (reuse in ("all", "smoothed") and _tracked(out, frames)):
         shutil.rmtree(out, ignore_errors=True)
         track_video(seq / "frames", model, load_camera(seq / "camera.json"),
                     read_init(seq / "init.json", model.dof_names), out, fps=cfg.fps,
                     progress=False, store_matches=True)
     t1 = time.perf_counter()
-    before = smooth_tracked(out, model, "batch", out=out / "batch_plain", progress=False,
-                            landmarks=False)
+    smoothed = reuse == "smoothed" and (out / "batch_crank" / "bike.json").is_file() \
+        and (out / "batch_plain" / "poses.csv").is_file()
+    if not smoothed:
+        smooth_tracked(out, model, "batch", out=out / "batch_plain", progress=False,
+                       landmarks=False)
     t2 = time.perf_counter()
-    after = smooth_tracked(out, model, "batch", out=out / "batch_crank", progress=False,
-                           landmarks=False, crank=CrankConfig(crank_length=CRANK_LENGTH))
+    if not smoothed:
+        smooth_tracked(out, model, "batch", out=out / "batch_crank", progress=False,
+                       landmarks=False, crank=CrankConfig(crank_length=CRANK_LENGTH))
     t3 = time.perf_counter()
     meta = json.loads((seq / "meta.json").read_text())
     subject = meta["scene"]["subject"]
@@ -121,7 +128,8 @@ def run_row(key: str, seconds: float, work: Path, reuse: str, seed: int) -> dict
     f_e = crank_est["frame"].astype(int)
     d_ang = np.radians(crank_est["crank_angle_deg"]) - crank_true["crank_angle"][f_e]
     d_ang = np.degrees(np.angle(np.exp(1j * d_ang)))
-    d_rpm = crank_est["cadence_rpm"] - crank_true["cadence_rpm"][f_e]
+    rpm = cadence_rpm(np.radians(crank_est["crank_angle_deg"]), 1.0 / 60.0)
+    d_rpm = rpm - crank_true["cadence_rpm"][f_e]
     res["crank_angle_rmse_deg"] = float(np.sqrt(np.mean(d_ang ** 2)))
     res["crank_angle_mean_deg"] = float(np.mean(d_ang))
     res["cadence_rms_rpm"] = float(np.sqrt(np.mean(d_rpm ** 2)))
@@ -163,8 +171,9 @@ def main(argv=None) -> int:
     ap.add_argument("--work", help="keep the sequences and tracks here (default: a temporary "
                                    "folder)")
     ap.add_argument("--json", help="write every figure to this file")
-    ap.add_argument("--reuse", choices=["no", "sequences", "all"], default="no",
-                    help="reuse finished sequences (tracked again) or sequences and tracks")
+    ap.add_argument("--reuse", choices=["no", "sequences", "all", "smoothed"], default="no",
+                    help="reuse finished sequences (tracked again), sequences and tracks "
+                         "(smoothed again), or everything (evaluated only)")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(args.work) if args.work else Path(tmp)

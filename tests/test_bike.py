@@ -493,3 +493,26 @@ def test_level_and_hips_jacobians_match_central_differences_on_the_manifold(body
     x /= np.linalg.norm(x)
     v.update(CRANK_FRAME, gtsam.Rot3(np.column_stack([x, np.cross(z, x), z])))
     np.testing.assert_allclose(hips_factor(body, X, 0.05).unwhitenedError(v), 0, atol=1e-12)
+
+
+def test_one_turn_cadence_cancels_an_error_that_repeats_with_the_pedal():
+    """A tracked angle whose error repeats with the crank's phase (1° at twice the crank
+    frequency, 0.5° at once): more than half a turn from the ends, the one-turn cadence stays
+    within 0.1 rpm of the truth on a 70 -> 80 rpm cosine ramp, a fixed 0.5 s window's does not
+    (0.5 rpm off); without the error the one-turn cadence is within 0.1 rpm too (its bias on the
+    ramp)."""
+    from monotrack.bike._smooth import cadence_rpm
+    from monotrack.synth._cyclist import CadenceProfile
+
+    prof = CadenceProfile((0.0, 8.0), (70.0, 80.0))
+    t = np.arange(480) / 60.0
+    phi, rpm = prof.crank_angle(t), prof.rpm(t)
+    err = np.radians(1.0) * np.sin(2 * phi + 0.3) + np.radians(0.5) * np.sin(phi - 1.0)
+    one_turn = cadence_rpm(phi + err, 1 / 60.0)
+    fixed = cadence_rpm(phi + err, 1 / 60.0, 0.5)
+    inner = slice(30, -30)   # half a turn at 70 / 80 rpm: 26 / 23 frames
+    assert np.abs(one_turn - rpm)[inner].max() < 0.1
+    assert np.abs(fixed - rpm)[inner].max() > 0.5
+    assert np.abs(cadence_rpm(phi, 1 / 60.0) - rpm)[inner].max() < 0.1
+    with pytest.raises(InputError):
+        cadence_rpm(phi[:20], 1 / 60.0)   # a third of a turn

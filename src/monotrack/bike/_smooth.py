@@ -57,8 +57,9 @@ DEFAULT_CRANK_LENGTH_SIGMA = 0.0025
 #: two other rotations in that prior (rad: no information).
 GAUGE_SIGMA = 0.1
 GAUGE_FREE = 1e4
-#: Window of the local quadratic fit whose slope is the cadence (s).
-DEFAULT_CADENCE_WINDOW_S = 0.5
+#: Window of the local quadratic fit whose slope is the cadence (s); None: one crank turn
+#: centred on each frame (:func:`cadence_rpm`).
+DEFAULT_CADENCE_WINDOW_S = None
 
 
 def _pos(value, field_name: str, zero_ok: bool = False) -> float:
@@ -94,8 +95,9 @@ class CrankConfig:
     up : tuple of float
         Camera-frame "up" whose projection on the crank plane is top dead centre (default
         ``(0, -1, 0)``: the image's up, a level camera).
-    cadence_window_s : float
-        Window of the local quadratic fit of the unwrapped crank angle (s).
+    cadence_window_s : float or None
+        None (default): the cadence over one crank turn centred on each frame; a number: the
+        window of a local quadratic fit of the unwrapped angle, seconds (:func:`cadence_rpm`).
     pedal_offset : float or None
         The bike's mid-plane to the right pedal's centre, metres, when the user measured it
         (:func:`~monotrack.bike.midplane_factor`: the saddle in the mid-plane; needs the
@@ -117,7 +119,7 @@ class CrankConfig:
     saddle_sigma: float = DEFAULT_SADDLE_SIGMA
     sides: str | tuple = "auto"
     up: tuple = (0.0, -1.0, 0.0)
-    cadence_window_s: float = DEFAULT_CADENCE_WINDOW_S
+    cadence_window_s: float | None = DEFAULT_CADENCE_WINDOW_S
     pedal_offset: float | None = None
     pedal_offset_sigma: float = 0.01
     level_sigma: float | None = None
@@ -129,7 +131,8 @@ class CrankConfig:
         _pos(self.crank_length_sigma, "crank_length_sigma", zero_ok=True)
         _pos(self.pedal_sigma, "pedal_sigma")
         _pos(self.saddle_sigma, "saddle_sigma")
-        _pos(self.cadence_window_s, "cadence_window_s")
+        if self.cadence_window_s is not None:
+            _pos(self.cadence_window_s, "cadence_window_s")
         if self.level_sigma is not None:
             _pos(self.level_sigma, "level_sigma")
         if self.hips_sigma is not None:
@@ -345,30 +348,59 @@ def crank_angles(points_cam: ArrayLike, bottom_bracket: ArrayLike, axis: ArrayLi
     return phi, f
 
 
-def cadence_rpm(angle: ArrayLike, dt: float, window_s: float = DEFAULT_CADENCE_WINDOW_S
-                ) -> np.ndarray:
-    """Cadence from an unwrapped crank angle: the slope of a local quadratic fit, rpm.
+def cadence_rpm(angle: ArrayLike, dt: float, window_s: float | None = None) -> np.ndarray:
+    """Cadence from an unwrapped crank angle, rpm.
 
-    Savitzky-Golay (quadratic, ``window_s`` seconds, odd number of frames, at least 5; the
-    ends fitted on the first / last window), ``rpm = 60 / 2π · dφ/dt``.
+    Default (``window_s=None``): **the time of the crank turn centred on each frame**,
+    ``rpm = 60 / (t(φ_k + π) − t(φ_k − π))``, the two times interpolated on the measured angle.
+    A tracked angle's error repeats with the pedal's phase (the leg's pose repeats); if
+    ``φ_measured = g(φ)`` with ``g(φ + 2π) = g(φ) + 2π``, the two times are exactly one true
+    turn apart, so such an error cancels; what is left is the turn's mean cadence against the
+    frame's (a ramp's curvature). Within half a turn of the ends there is no centred turn:
+    there, the slope at the frame of a quadratic fit over the first / last turn (less of the
+    error cancels). With ``window_s``: the slope of a fixed-window quadratic fit instead
+    (Savitzky-Golay, ``window_s`` seconds, odd, at least 5 frames; the ends fitted on the first
+    / last window).
 
     Parameters
     ----------
     angle : array-like, shape (n,)
-        Radians, unwrapped, frames ``dt`` apart.
+        Radians, unwrapped, growing, frames ``dt`` apart.
     dt : float
         Seconds.
-    window_s : float
-    """
-    from scipy.signal import savgol_filter
+    window_s : float, optional
 
+    Raises
+    ------
+    InputError
+        Fewer than 5 frames, or (one-turn mode) less than one turn.
+    """
     phi = np.asarray(angle, float)
     n = phi.size
-    w = max(5, int(round(window_s / dt)) | 1)
     if n < 5:
         raise InputError(f"expected at least 5 frames for a cadence, got {n}", None, "frames")
-    w = min(w, n if n % 2 else n - 1)
-    return savgol_filter(phi, w, 2, deriv=1, delta=dt, mode="interp") * 60.0 / (2 * np.pi)
+    if window_s is not None:
+        from scipy.signal import savgol_filter
+
+        w = max(5, int(round(window_s / dt)) | 1)
+        w = min(w, n if n % 2 else n - 1)
+        return savgol_filter(phi, w, 2, deriv=1, delta=dt, mode="interp") * 60.0 / (2 * np.pi)
+    mono = np.maximum.accumulate(phi)  # interpolation needs a non-decreasing angle
+    t = np.arange(n) * dt
+    if mono[-1] - mono[0] < 2 * np.pi:
+        raise InputError("less than one crank turn: no one-turn cadence (give a window)",
+                         None, "frames")
+    lo = np.clip(mono - np.pi, mono[0], mono[-1] - 2 * np.pi)
+    centred = lo == mono - np.pi
+    # the time of the turn centred on each frame, interpolated on the measured angle
+    turn = np.interp(lo + 2 * np.pi, mono, t) - np.interp(lo, mono, t)
+    out = 60.0 / turn
+    a = np.searchsorted(mono, lo, side="left")
+    b = np.searchsorted(mono, lo + 2 * np.pi, side="right")
+    for k in np.flatnonzero(~centred):   # the ends: a quadratic over the first / last turn
+        i = slice(a[k], max(b[k], a[k] + 3))
+        out[k] = np.polynomial.polynomial.polyfit(t[i] - t[k], phi[i], 2)[1] * 60.0 / (2 * np.pi)
+    return out
 
 
 def scale_model(model: ArticulatedModel, scale: float) -> ArticulatedModel:
