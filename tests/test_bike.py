@@ -4,6 +4,7 @@ sequence-static keys of a batch smoothing, the crank angle and cadence, bad inpu
 
 from __future__ import annotations
 
+import json
 import math
 
 import gtsam
@@ -516,3 +517,38 @@ def test_one_turn_cadence_cancels_an_error_that_repeats_with_the_pedal():
     assert np.abs(cadence_rpm(phi, 1 / 60.0) - rpm)[inner].max() < 0.1
     with pytest.raises(InputError):
         cadence_rpm(phi[:20], 1 / 60.0)   # a third of a turn
+
+
+def test_bike_outputs_metric_poses_model_and_crank(body, pedalling_big, rng, tmp_path):
+    """bike.json, crank.csv, poses_metric.csv and model_metric/ of a batch with the crank: the
+    metric model at the metric poses is the subject (its spindle on the 172.5 mm circle, its
+    pelvis at the subject's translations), the crank angle is the scene's (priors of ~4 mm on
+    the pedal per frame: within the issue's 2° RMSE)."""
+    from monotrack.bike._smooth import bike_solution, write_bike_outputs
+    from monotrack.io import read_pose_csv
+    from monotrack.track._run import _write_results
+
+    cTm, q, phi_true, _, L = pedalling_big
+    est, _, cfg = _noisy_batch(body, cTm, q, 1.06, rng, crank=True, saddle=True)
+    res = est.results()
+    rows = {int(f): ("tracked", 10, 2, 0.5) for f in res.frames}
+    _write_results(tmp_path, body, res, 60.0, rows)
+    sol = bike_solution(est, cfg, ("right",))
+    write_bike_outputs(tmp_path, body, res, 60.0, sol, cfg, {})
+    meta = json.loads((tmp_path / "bike.json").read_text())
+    assert meta["scale"] == pytest.approx(sol.scale) and meta["crank_length_m"] == 0.1725
+    assert meta["cadence_method"] == "0.5 s quadratic"   # 0.9 turn: no whole turn
+    plain = read_pose_csv(tmp_path / "poses.csv", body.dof_names)
+    metric = read_pose_csv(tmp_path / "poses_metric.csv", body.dof_names)
+    np.testing.assert_allclose(metric.tvec, sol.scale * plain.tvec, rtol=1e-12)
+    np.testing.assert_allclose(metric.dofs, plain.dofs, rtol=0, atol=0)
+    np.testing.assert_allclose(metric.tvec, cTm[:, :3, 3], atol=0.02)   # the subject's, 2 cm
+    big = load_model(tmp_path / "model_metric")
+    P = pedal_points_cam(big, [metric.pose(i) for i in range(len(metric))], metric.dofs,
+                         "right")
+    B = sol.scale * sol.bottom_bracket
+    c = (P - B) @ sol.cam_R_crank
+    assert np.abs(np.hypot(c[:, 0], c[:, 1]) - L).max() < 0.01
+    crank = np.genfromtxt(tmp_path / "crank.csv", delimiter=",", names=True)
+    d = np.angle(np.exp(1j * (np.radians(crank["crank_angle_deg"]) - phi_true)))
+    assert np.degrees(np.sqrt(np.mean(d ** 2))) < 2.0   # the issue's target (RMSE)

@@ -444,7 +444,10 @@ def write_bike_outputs(dest: Path, model: ArticulatedModel, res, fps: float,
     side = sol.sides[0]
     pts = pedal_points_cam(model, res.poses, res.dofs, side)
     phi, forward = crank_angles(pts, sol.bottom_bracket, sol.cam_R_crank[:, 2], config.up, side)
-    rpm = cadence_rpm(phi, 1.0 / fps, config.cadence_window_s)
+    window = config.cadence_window_s
+    if window is None and np.ptp(phi) < 2 * np.pi:  # less than a turn: a fixed window
+        window = 0.5
+    rpm = cadence_rpm(phi, 1.0 / fps, window)
     with atomic_write(dest / "crank.csv", "w") as fh:
         fh.write("frame,time,crank_angle_deg,cadence_rpm\n")
         for f, a, c in zip(res.frames, phi, rpm):
@@ -481,6 +484,7 @@ def write_bike_outputs(dest: Path, model: ArticulatedModel, res, fps: float,
         "covariance_tracking": sol.covariance.tolist(),
         "sides": list(sol.sides), "up_cam": list(config.up),
         "forward_cam": forward.tolist(),
+        "cadence_method": "one centred turn" if window is None else f"{window} s quadratic",
         "pedal_off_circle_rms_tracking_m": float(np.sqrt(np.mean(resid ** 2))),
         "settings": {k: (list(v) if isinstance(v, tuple) else v)
                      for k, v in asdict(config).items()},
