@@ -103,7 +103,8 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-def _check_sides(model: ArticulatedModel, sides: Sequence[str]) -> list[tuple[str, int, np.ndarray]]:
+def _check_sides(model: ArticulatedModel, sides: Sequence[str]
+                 ) -> list[tuple[str, int, np.ndarray]]:
     """(side, foot part index, spindle point) per side, checking the model has the landmark."""
     sides = list(sides)
     if not sides or len(set(sides)) != len(sides) or any(s not in SIDES for s in sides):
@@ -444,8 +445,9 @@ def hips_factor(model: ArticulatedModel, pose_key: int, sigma: float,
     """The hips' line along the crank axis: the pelvis square on the saddle (two rows).
 
     The line from ``hip_center_r`` to ``hip_center_l`` (rest model frame: the hip joint centres,
-    which the hips' rotations do not move, so fixed to the root), in crank coordinates, has no component in the crank plane: rows ``l_x / sigma``, ``l_y /
-    sigma`` (``sigma`` in radians, small angles: the pelvis's roll and yaw on the saddle).
+    which the hips' rotations do not move, so fixed to the root), in crank coordinates, has
+    no component in the crank plane: rows ``l_x / sigma``, ``l_y / sigma`` (``sigma`` in
+    radians, small angles: the pelvis's roll and yaw on the saddle).
 
     Raises
     ------

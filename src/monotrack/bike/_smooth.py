@@ -352,7 +352,8 @@ def cadence_rpm(angle: ArrayLike, dt: float, window_s: float | None = None) -> n
     """Cadence from an unwrapped crank angle, rpm.
 
     Default (``window_s=None``): **the time of the crank turn centred on each frame**,
-    ``rpm = 60 / (t(φ_k + π) − t(φ_k − π))``, the two times interpolated on the measured angle.
+    ``rpm = 60 / (t(φ_k + π) − t(φ_k − π))``, the two times interpolated on the measured
+    angle.
     A tracked angle's error repeats with the pedal's phase (the leg's pose repeats); if
     ``φ_measured = g(φ)`` with ``g(φ + 2π) = g(φ) + 2π``, the two times are exactly one true
     turn apart, so such an error cancels; what is left is the turn's mean cadence against the

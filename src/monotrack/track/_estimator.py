@@ -23,9 +23,10 @@ Machinery (docs/motion.md says why):
   ``gtsam.Marginals`` on the batch smoother's factors (it has no ``marginalCovariance``); a
   frame's result is its value when it leaves the window, ``x_{j | j + lag}``;
 - batch: all the same factors in one graph, LM initialised with the filtered estimates, then
-  ``gtsam.Marginals``; variables shared by every frame (:meth:`SequenceEstimator.add_sequence_factors`:
-  the bicycle of :mod:`monotrack.bike`) join the graph, and the covariances are then the exact
-  block inverse of the frames' block-tridiagonal information bordered by them.
+  ``gtsam.Marginals``; variables shared by every frame
+  (:meth:`SequenceEstimator.add_sequence_factors`: the bicycle of :mod:`monotrack.bike`) join
+  the graph, and the covariances are then the exact block inverse of the frames'
+  block-tridiagonal information bordered by them.
 """
 
 from __future__ import annotations

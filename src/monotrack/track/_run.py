@@ -826,8 +826,8 @@ def smooth_tracked(tracked: str | Path, model: ArticulatedModel, mode: str = "ba
         Tie the measured feet's pedal spindles to a crank circle and the pelvis to a saddle
         point, sequence-static unknowns of the batch graph (``mode="batch"``; fixed texture
         points unless ``landmarks=True``: the landmark smoother takes them too, slower and
-        not better on the one sequence measured, docs/bike.md); also writes ``bike.json``, ``crank.csv``, ``poses_metric.csv`` and
-        ``model_metric/`` (docs/bike.md).
+        not better on the one sequence measured); also writes ``bike.json``, ``crank.csv``,
+        ``poses_metric.csv`` and ``model_metric/`` (docs/bike.md).
 
     Returns
     -------
