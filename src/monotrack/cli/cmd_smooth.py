@@ -39,8 +39,8 @@ def register(sub) -> None:
                            "centre (default 0 -1 0: a level camera's image up)")
     bike.add_argument("--pedal-offset", type=float, metavar="MM",
                       help="measured distance from the bike's mid-plane to the right pedal's "
-                           "centre, mm: the saddle in the mid-plane (fixes the pelvis's depth "
-                           "behind the pedal; default: not used)")
+                           "centre, mm: the saddle in the mid-plane (default: not used; no "
+                           "effect on the one sequence measured, docs/bike.md)")
     bike.add_argument("--pedal-offset-sigma", type=float, default=10.0, metavar="MM",
                       help="its uncertainty, mm (default 10)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
