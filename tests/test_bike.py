@@ -311,7 +311,8 @@ def test_sequence_covariances_equal_gtsams_marginals(body, pedalling, rng):
     """The block-inverse covariances of the frames and the shared unknowns are GTSAM's own
     Marginals on a graph where GTSAM's elimination works (every DOF measured)."""
     from monotrack.solve.motion import frame_keys
-    from monotrack.track._estimator import _covariances_with_sequence, _joint_covariance
+    from monotrack.track._estimator import _joint_covariance
+    from monotrack.track._landmarks import frame_covariances
 
     cTm, q, _, _, _ = pedalling
     est, _, _ = _noisy_batch(body, cTm[:12], q[:12], 1.0, rng, crank=True)
@@ -321,8 +322,8 @@ def test_sequence_covariances_equal_gtsams_marginals(body, pedalling, rng):
     dims = [est._result.zeroVectors().at(k_).size for k_ in keys]
     np.testing.assert_allclose(est.sequence_covariance(keys), _joint_covariance(marg, keys, dims),
                                rtol=1e-6, atol=1e-12)
-    covs, _ = _covariances_with_sequence(est._graph, est._result, est._frames, est.keys,
-                                         est._dims, keys)
+    covs, _ = frame_covariances(est._graph, est._result, est._frames, body.n_dofs, [],
+                                list(zip(keys, dims)))
     for f in (0, 5, 11):
         ref = _joint_covariance(marg, frame_keys(f, body.n_dofs), est._dims)
         np.testing.assert_allclose(covs[f], ref, rtol=1e-6, atol=1e-10 * np.abs(ref).max())

@@ -17,6 +17,7 @@ from monotrack.errors import InputError
 from monotrack.model import ArticulatedModel, Dof, Part
 from monotrack.solve import EdgeMatch, KeypointMatch, frame_factors, keypoint_factors
 from monotrack.solve._scenario import make_scenario, synthetic_matches
+from test_factors import numeric_jacobian
 
 X, Q = gtsam.symbol("x", 0), gtsam.symbol("q", 0)
 
@@ -145,16 +146,14 @@ def test_rig_in_code_checks():
 
 
 # ------------------------------------------------------------------------------ factors
-def _numeric_jacobian(f, pose, q, h=1e-6):
-    """Central differences on the manifold: pose.retract(±h e_i), q ± h e_i."""
-    n = 6 + len(q)
-    cols = []
-    for i in range(n):
-        d = np.zeros(n)
-        d[i] = h
-        cols.append((f(pose.retract(d[:6]), q + d[6:]) - f(pose.retract(-d[:6]), q - d[6:]))
-                    / (2 * h))
-    return np.stack(cols, axis=1)
+def _numeric_jacobian(factor, pose, q):
+    """test_factors' central differences on the manifold of the factor's unwhitened error."""
+    def err(T, qq):
+        v = gtsam.Values()
+        v.insert(X, gtsam.Pose3(T))
+        v.insert(Q, qq)
+        return factor.unwhitenedError(v)
+    return numeric_jacobian(err, pose, q)
 
 
 def _factor_error_and_jacobian(factor, pose, q):
@@ -187,12 +186,7 @@ def test_frame_factor_of_a_rig_camera(leg_model, camera_name):
     scale = np.abs(H_mono).max()
     np.testing.assert_allclose(H_rig, H_mono, atol=TOL["solve_same_rel"] * scale)
 
-    def err(pose, qq):
-        v = gtsam.Values()
-        v.insert(X, pose)
-        v.insert(Q, qq)
-        return rig_f.unwhitenedError(v)
-    num = _numeric_jacobian(err, wTm, q)
+    num = _numeric_jacobian(rig_f, wTm, q)
     np.testing.assert_allclose(H_rig, num, atol=TOL["solve_jacobian_rel"] * scale)
     # the wrong composition (world_T_model · cam_T_world, or the inverse extrinsics) is not it
     wrong = frame_factors(leg_model, rc.camera, pm, em, X, Q, 0.5, cam_T_model=cTm, dofs=q,
@@ -221,12 +215,7 @@ def test_keypoint_factor_of_a_rig_camera(leg_model):
     e_mono, H_mono = _factor_error_and_jacobian(mono_f, cTm, q)
     np.testing.assert_allclose(e_rig, e_mono, rtol=TOL["solve_same_rel"], atol=1e-12)
 
-    def err(pose, qq):
-        v = gtsam.Values()
-        v.insert(X, pose)
-        v.insert(Q, qq)
-        return rig_f.unwhitenedError(v)
-    num = _numeric_jacobian(err, wTm, q)
+    num = _numeric_jacobian(rig_f, wTm, q)
     scale = np.abs(H_rig).max()
     np.testing.assert_allclose(H_rig, num, atol=TOL["solve_jacobian_rel"] * scale)
     np.testing.assert_allclose(H_rig, H_mono, atol=TOL["solve_same_rel"] * scale)

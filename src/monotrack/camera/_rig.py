@@ -88,6 +88,16 @@ def _matrix(value, shape: tuple, file, field: str) -> np.ndarray:
     return a.astype(float)
 
 
+def _check_fps(fps) -> float | None:
+    """A positive finite frame rate as a float, or None."""
+    if fps is None:
+        return None
+    if isinstance(fps, bool) or not isinstance(fps, numbers.Real) or not (
+            math.isfinite(float(fps)) and fps > 0):
+        raise InputError(f"expected a positive frame rate, got {fps!r}", None, "fps")
+    return float(fps)
+
+
 @dataclass(frozen=True, eq=False)
 class RigCamera:
     """One camera of a :class:`Rig`.
@@ -127,12 +137,7 @@ class RigCamera:
             raise InputError(f"expected a whole number of frames, got {off!r}", None,
                              "frame_offset")
         object.__setattr__(self, "frame_offset", int(off))
-        if self.fps is not None:
-            f = self.fps
-            if isinstance(f, bool) or not isinstance(f, numbers.Real) or not (
-                    math.isfinite(float(f)) and f > 0):
-                raise InputError(f"expected a positive frame rate, got {f!r}", None, "fps")
-            object.__setattr__(self, "fps", float(f))
+        object.__setattr__(self, "fps", _check_fps(self.fps))
 
     @property
     def cam_T_world_pose(self) -> gtsam.Pose3:
@@ -200,12 +205,7 @@ class Rig:
                                  f"cameras[{i}].name")
             seen.add(c.name)
         object.__setattr__(self, "cameras", cams)
-        if self.fps is not None:
-            f = self.fps
-            if isinstance(f, bool) or not isinstance(f, numbers.Real) or not (
-                    math.isfinite(float(f)) and f > 0):
-                raise InputError(f"expected a positive frame rate, got {f!r}", None, "fps")
-            object.__setattr__(self, "fps", float(f))
+        object.__setattr__(self, "fps", _check_fps(self.fps))
 
     def __len__(self) -> int:
         return len(self.cameras)

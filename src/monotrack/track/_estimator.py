@@ -572,8 +572,12 @@ class SequenceEstimator:
             # last, after the frames' near-null directions (a lower body's unmeasured far leg)
             # have been eliminated, and calls the system indeterminate; the exact block
             # inverse (frames block-tridiagonal, then the few shared variables) does not
-            covs, self._sequence_cov = _covariances_with_sequence(
-                self._graph, result, self._frames, self.keys, self._dims, self._sequence_keys)
+            from monotrack.track._landmarks import frame_covariances
+
+            zero = result.zeroVectors()
+            covs, self._sequence_cov = frame_covariances(
+                self._graph, result, self._frames, self.n_dofs, [],
+                [(key, zero.at(key).size) for key in self._sequence_keys], self.with_pose)
             for j, cov in zip(self._frames, covs):
                 self._smoothed[j] = self._read_state(result, j, cov)
             return
@@ -611,14 +615,7 @@ class SequenceEstimator:
         if self._finalized:
             raise InputError("the sequence is finalized: no factor can be added",
                              field="sequence_factors")
-        if isinstance(factors, gtsam.NonlinearFactorGraph):
-            factors = [factors.at(i) for i in range(factors.size()) if factors.exists(i)]
-        checked = []
-        for i, f in enumerate(factors):
-            if not isinstance(f, gtsam.NonlinearFactor):
-                raise InputError(f"expected a gtsam.NonlinearFactor, got {type(f).__name__}",
-                                 field=f"sequence_factors[{i}]")
-            checked.append(f)
+        checked = _check_sequence_factors(factors)
         if values is not None:
             if not isinstance(values, gtsam.Values):
                 raise InputError(f"expected a gtsam.Values, got {type(values).__name__}",
@@ -646,11 +643,7 @@ class SequenceEstimator:
         unknown = [gtsam.DefaultKeyFormatter(k) for k in keys if k not in self._sequence_keys]
         if unknown:
             raise InputError(f"not a sequence variable: {', '.join(unknown)}", field="keys")
-        zero = self._result.zeroVectors()
-        offsets = np.cumsum([0] + [zero.at(k).size for k in self._sequence_keys])
-        idx = np.concatenate([np.arange(offsets[self._sequence_keys.index(k)],
-                                        offsets[self._sequence_keys.index(k) + 1]) for k in keys])
-        return self._sequence_cov[np.ix_(idx, idx)].copy()
+        return _covariance_block(self._sequence_cov, self._result, self._sequence_keys, keys)
 
     def _need_sequence(self) -> None:
         if self.mode != "batch":
@@ -680,6 +673,30 @@ class SequenceEstimator:
         )
 
 
+def _check_sequence_factors(factors) -> list:
+    """The factors of :meth:`SequenceEstimator.add_sequence_factors` as a list, each checked."""
+    if isinstance(factors, gtsam.NonlinearFactorGraph):
+        factors = [factors.at(i) for i in range(factors.size()) if factors.exists(i)]
+    checked = []
+    for i, f in enumerate(factors):
+        if not isinstance(f, gtsam.NonlinearFactor):
+            raise InputError(f"expected a gtsam.NonlinearFactor, got {type(f).__name__}",
+                             field=f"sequence_factors[{i}]")
+        checked.append(f)
+    return checked
+
+
+def _covariance_block(cov: np.ndarray, values: gtsam.Values, all_keys: list[int],
+                      keys: Sequence[int]) -> np.ndarray:
+    """The rows and columns of ``keys`` (in that order) of ``cov``, the joint covariance of
+    ``all_keys`` in their order, each key as wide as its local coordinates in ``values``."""
+    zero = values.zeroVectors()
+    offsets = np.cumsum([0] + [zero.at(k).size for k in all_keys])
+    idx = np.concatenate([np.arange(offsets[all_keys.index(k)], offsets[all_keys.index(k) + 1])
+                          for k in keys])
+    return cov[np.ix_(idx, idx)].copy()
+
+
 def _subset(values: gtsam.Values, keys: Sequence[int]) -> gtsam.Values:
     """The values of ``keys`` (a copy)."""
     wanted = set(keys)
@@ -688,75 +705,6 @@ def _subset(values: gtsam.Values, keys: Sequence[int]) -> gtsam.Values:
         if key not in wanted:
             out.erase(key)
     return out
-
-
-def _covariances_with_sequence(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
-                               frames: list[int], frame_keys, dims: list[int],
-                               sequence_keys: list[int]) -> tuple[list[np.ndarray], np.ndarray]:
-    """Each frame's joint covariance and the sequence variables' joint covariance, exactly.
-
-    The Gauss-Newton information ``H`` of the graph at ``values``, frames in time order then
-    the sequence variables: the frames' block ``A`` is block tridiagonal (motion factors link
-    neighbours only; measurement factors are per frame), ``C`` couples them to the few
-    sequence variables, ``D`` is theirs. With ``Y = A⁻¹ C`` (a banded solve) and the Schur
-    complement ``S = D − Cᵀ Y``: ``Cov_seq = S⁻¹`` and, by the block inverse, the frame
-    blocks ``(A⁻¹)_ii + Y_i S⁻¹ Y_iᵀ`` (the diagonal blocks of ``A⁻¹`` by the
-    Rauch-Tung-Striebel recursion of :func:`monotrack.track._landmarks.block_tridiagonal_marginals`).
-
-    Returns
-    -------
-    list of ndarray
-        Per frame, shape (d, d) in state order.
-    ndarray
-        The sequence variables' joint covariance in the order of ``sequence_keys`` (each in its
-        local coordinates).
-    """
-    from scipy.linalg import solveh_banded
-    from threadpoolctl import threadpool_limits
-
-    from monotrack.track._landmarks import _normal_equations, block_tridiagonal_marginals
-
-    d = int(sum(dims))
-    col: dict[int, tuple[int, int]] = {}
-    for i, f in enumerate(frames):
-        off = i * d
-        for key, dim in zip(frame_keys(f), dims):
-            col[key] = (off, dim)
-            off += dim
-    n_state = len(frames) * d
-    zero = values.zeroVectors()
-    off = n_state
-    for key in sequence_keys:
-        col[key] = (off, zero.at(key).size)
-        off += zero.at(key).size
-    with threadpool_limits(limits=1, user_api="blas"):
-        H, _ = _normal_equations(graph, values, col, off)
-        H = H.tocsr()
-        A = H[:n_state, :n_state]
-        C = H[:n_state, n_state:].toarray()
-        D = H[n_state:, n_state:].toarray()
-        coo = A.tocoo()
-        span = int(np.max(np.abs(coo.row // d - coo.col // d))) if coo.nnz else 0
-        if span > 1:
-            raise InputError("frames coupled beyond their neighbours: not a sequence graph",
-                             field="sequence_factors")
-        up = coo.col >= coo.row
-        r, c, v = coo.row[up], coo.col[up], coo.data[up]
-        u = int((c - r).max()) if len(r) else 0
-        ab = np.zeros((u + 1, n_state))
-        np.add.at(ab, (u + r - c, c), v)
-        Y = solveh_banded(ab, C, check_finite=False)
-        S = D - C.T @ Y
-        cov_seq = np.linalg.inv(0.5 * (S + S.T))
-        sl = [slice(i * d, (i + 1) * d) for i in range(len(frames))]
-        diag = [A[s_, s_].toarray() for s_ in sl]
-        upper = [A[sl[i], sl[i + 1]].toarray() for i in range(len(sl) - 1)]
-        G = block_tridiagonal_marginals(diag, upper)
-        covs = []
-        for s_, Gi in zip(sl, G):
-            cov = Gi + Y[s_] @ cov_seq @ Y[s_].T
-            covs.append(0.5 * (cov + cov.T))
-    return covs, 0.5 * (cov_seq + cov_seq.T)
 
 
 def _joint_covariance(marginals: gtsam.Marginals | gtsam.ISAM2, keys: list[int], dims: list[int]) -> np.ndarray:

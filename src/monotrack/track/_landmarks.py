@@ -42,9 +42,12 @@ from monotrack.solve.motion import Q, V, X, frame_keys, motion_factor
 from monotrack.track._estimator import (
     FrameState,
     SequenceResult,
+    _check_sequence_factors,
+    _covariance_block,
     _gaussian_prior_factor,
     _isam2_params,
     _joint_covariance,
+    _subset,
 )
 
 __all__ = ["LANDMARK_SIGMA", "L", "LandmarkFrameError", "SequenceVariables",
@@ -210,7 +213,7 @@ def block_tridiagonal_marginals(diag: list[np.ndarray], upper: list[np.ndarray])
 
 def frame_covariances(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
                       frames: list[int], n_dofs: int, landmark_keys: list[int],
-                      sequence: list[tuple[int, int]] = ()):
+                      sequence: list[tuple[int, int]] = (), with_pose: bool = True):
     """Joint covariance of each frame's state (X, [Q,] V) at the solution, landmarks marginalised.
 
     The Gauss-Newton information ``Λ = JᵀJ`` of the whitened linearised graph is assembled sparse
@@ -225,11 +228,15 @@ def frame_covariances(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     frames' block ``A`` is bordered by them (``C``, ``D``): with ``Y = A⁻¹ C`` (a banded solve)
     the sequence's covariance is ``M = (D − Cᵀ Y)⁻¹`` and each frame's ``G_i + Y_i M Y_iᵀ``.
 
+    ``with_pose=False``: vector-only states ``[Q (k), V (k)]`` (a
+    :class:`~monotrack.track.SequenceEstimator` without pose).
+
     Returns
     -------
     ndarray, shape (n_frames, 12 + 2k, 12 + 2k)
-        State order ``[X (6), Q (k), V (6 + k)]``. With ``sequence``: a tuple of it and the
-        sequence variables' joint covariance (in their order, local coordinates).
+        State order ``[X (6), Q (k), V (6 + k)]`` (``(2k, 2k)`` without pose). With
+        ``sequence``: a tuple of it and the sequence variables' joint covariance (in their
+        order, local coordinates).
     """
     from threadpoolctl import threadpool_limits
 
@@ -237,22 +244,31 @@ def frame_covariances(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     # split changes the last bits with the thread count (a dask worker has one): same bytes
     # in every process
     with threadpool_limits(limits=1, user_api="blas"):
-        out = _frame_covariances(graph, values, frames, n_dofs, landmark_keys, list(sequence))
+        out = _frame_covariances(graph, values, frames, n_dofs, landmark_keys, list(sequence),
+                                 with_pose)
     return out if sequence else out[0]
 
 
+def _state_dims(k: int, with_pose: bool = True) -> list[int]:
+    """The dims of a frame's keys in state order (:func:`monotrack.solve.motion.frame_keys`)."""
+    n_rates = k + (6 if with_pose else 0)
+    return ([6] if with_pose else []) + ([k] if k else []) + [n_rates]
+
+
 def _columns(frames: list[int], k: int, landmark_keys: list[int],
-             sequence: list[tuple[int, int]] = ()) -> tuple[dict, int, int]:
+             sequence: list[tuple[int, int]] = (), with_pose: bool = True
+             ) -> tuple[dict, int, int]:
     """Column (offset, dim) of every key: frame states in time order, then the sequence
     variables ``(key, dim)`` (counted in the state: the landmarks are eliminated before them),
     then the landmarks."""
-    d = 12 + 2 * k
+    dims = _state_dims(k, with_pose)
+    d = sum(dims)
     col: dict[int, tuple[int, int]] = {}
     for i, f in enumerate(frames):
-        col[X(f)] = (i * d, 6)
-        if k:
-            col[Q(f)] = (i * d + 6, k)
-        col[V(f)] = (i * d + 6 + k, 6 + k)
+        off = i * d
+        for key, dim in zip(frame_keys(f, k, with_pose), dims):
+            col[key] = (off, dim)
+            off += dim
     n_state = len(frames) * d
     for key, dim in sequence:
         col[key] = (n_state, dim)
@@ -328,12 +344,13 @@ def _banded(A) -> np.ndarray:
     return ab
 
 
-def _frame_covariances(graph, values, frames, n_dofs, landmark_keys, sequence=()):
+def _frame_covariances(graph, values, frames, n_dofs, landmark_keys, sequence=(),
+                       with_pose=True):
     from scipy.linalg import solveh_banded
 
     k = n_dofs
-    d = 12 + 2 * k
-    col, n_state, n = _columns(frames, k, landmark_keys, sequence)
+    d = sum(_state_dims(k, with_pose))
+    col, n_state, n = _columns(frames, k, landmark_keys, sequence, with_pose)
     Lam, _ = _normal_equations(graph, values, col, n)
     S = _schur_complement(Lam, n_state, len(landmark_keys))[0].tocsr()
     n_f = len(frames) * d
@@ -521,11 +538,7 @@ class SequenceVariables:
 
     def add_sequence_factors(self, factors, values: gtsam.Values | None = None) -> None:
         """Factors (on these variables and any frame's keys) and the variables' initial values."""
-        for i, f in enumerate(factors):
-            if not isinstance(f, gtsam.NonlinearFactor):
-                raise InputError(f"expected a gtsam.NonlinearFactor, got {type(f).__name__}",
-                                 field=f"sequence_factors[{i}]")
-            self.factors.append(f)
+        self.factors += _check_sequence_factors(factors)
         if values is not None:
             for key in values.keys():
                 if self.values.exists(key):
@@ -541,21 +554,13 @@ class SequenceVariables:
         """The smoothed values of the sequence variables."""
         if self._result is None:
             raise InputError("the sequence was not smoothed yet", field="sequence_values")
-        out = gtsam.Values(self._result)
-        for key in list(out.keys()):
-            if key not in self.keys:
-                out.erase(key)
-        return out
+        return _subset(self._result, self.keys)
 
     def sequence_covariance(self, keys) -> np.ndarray:
         """Joint covariance of sequence variables in the order of ``keys``."""
         if self._cov is None:
             raise InputError("the sequence was not smoothed yet", field="sequence_values")
-        zero = self.values.zeroVectors()
-        offsets = np.cumsum([0] + [zero.at(k).size for k in self.keys])
-        idx = np.concatenate([np.arange(offsets[self.keys.index(k)],
-                                        offsets[self.keys.index(k) + 1]) for k in keys])
-        return self._cov[np.ix_(idx, idx)].copy()
+        return _covariance_block(self._cov, self.values, self.keys, keys)
 
 
 #: key offset of a landmark's variable after it was marginalised out of the fixed-lag window
